@@ -1,0 +1,95 @@
+//! The rigid mounts as holonomic constraints: five rows per robot (FORMULATION.md, "Holonomic coupling").
+//!
+//! `φⁱ = [(pⁱ + sⁱ) − (pᴸ + sᴸⁱ); xy of (zⁱ − zᴸ)]`: the mount points coincide and the body z-axes are
+//! aligned, which locks relative roll and pitch and leaves relative yaw free. The NMPC enforces the
+//! acceleration-level form `φ̈ + k_d φ̇ + k_p φ = 0` with the exact second derivative.
+
+use crate::rotation::rotation;
+use crate::scalar::Scalar;
+use crate::srb::SrbState;
+use crate::team::{self, Stance, TeamParams, NU, NX, PAYLOAD, ROBOTS};
+use crate::vec3::{self, M3, V3};
+
+/// Coupling rows per robot.
+pub const NPHI_ROBOT: usize = 5;
+/// Coupling rows of the team.
+pub const NPHI: usize = ROBOTS * NPHI_ROBOT;
+
+/// Baumgarte stabilization gains (default zero, as in the paper).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Baumgarte {
+    pub kp: f64,
+    pub kd: f64,
+}
+
+/// Position, velocity and acceleration of a body-fixed vector `c` (body frame) of an SRB, world frame:
+/// `(R c, ω × R c, α × R c + ω × (ω × R c))`.
+fn body_vector<S: Scalar>(r: &M3<S>, omega: V3<S>, alpha: V3<S>, c: V3<S>) -> [V3<S>; 3] {
+    let w = vec3::mul(r, c);
+    let wd = vec3::cross(omega, w);
+    let wdd = vec3::add(vec3::cross(alpha, w), vec3::cross(omega, wd));
+    [w, wd, wdd]
+}
+
+/// `φ`, `φ̇` and `φ̈` of every robot, given the bodies' angular and linear accelerations.
+fn derivatives<S: Scalar>(params: &TeamParams, x: &[S; NX], acc: &[(V3<S>, V3<S>); 3]) -> [[S; NPHI]; 3] {
+    let e3 = vec3::lift::<S>([0.0, 0.0, 1.0]);
+    let xl = SrbState::from_slice(&x[team::state_offset(PAYLOAD)..]);
+    let rl = rotation(xl.theta);
+    let (al, alphal) = acc[PAYLOAD];
+    let zl = body_vector(&rl, xl.omega, alphal, e3);
+    let mut out = [[S::zero(); NPHI]; 3];
+    for i in 0..ROBOTS {
+        let xi = SrbState::from_slice(&x[team::state_offset(i)..]);
+        let r = rotation(xi.theta);
+        let (a, alpha) = acc[i];
+        let s = body_vector(&r, xi.omega, alpha, vec3::lift(params.robot_mount));
+        let sl = body_vector(&rl, xl.omega, alphal, vec3::lift(params.payload_mounts[i]));
+        let z = body_vector(&r, xi.omega, alpha, e3);
+        // Order 0, 1, 2 of the CoM motion of robot and payload.
+        let com = [[xi.p, xl.p], [xi.v, xl.v], [a, al]];
+        for (order, rows) in out.iter_mut().enumerate() {
+            let o = NPHI_ROBOT * i;
+            let mount = vec3::sub(
+                vec3::add(com[order][0], s[order]),
+                vec3::add(com[order][1], sl[order]),
+            );
+            let axis = vec3::sub(z[order], zl[order]);
+            rows[o..o + 3].copy_from_slice(&mount);
+            rows[o + 3] = axis[0];
+            rows[o + 4] = axis[1];
+        }
+    }
+    out
+}
+
+/// The position-level constraint `φ(x)`, which the plant must keep at zero.
+pub fn phi<S: Scalar>(params: &TeamParams, x: &[S; NX]) -> [S; NPHI] {
+    let zero = [S::zero(); 3];
+    derivatives(params, x, &[(zero, zero); 3])[0]
+}
+
+/// The velocity-level constraint `φ̇(x)`.
+pub fn phi_dot<S: Scalar>(params: &TeamParams, x: &[S; NX]) -> [S; NPHI] {
+    let zero = [S::zero(); 3];
+    derivatives(params, x, &[(zero, zero); 3])[1]
+}
+
+/// The acceleration-level constraint `φ̈(x, u)` along the team dynamics.
+pub fn phi_ddot<S: Scalar>(params: &TeamParams, stance: &Stance, x: &[S; NX], u: &[S; NU]) -> [S; NPHI] {
+    let acc = team::accelerations(params, stance, x, u);
+    derivatives(params, x, &acc)[2]
+}
+
+/// The NMPC's coupling rows `φ̈ + k_d φ̇ + k_p φ` (zero when satisfied).
+pub fn residual<S: Scalar>(
+    params: &TeamParams,
+    gains: &Baumgarte,
+    stance: &Stance,
+    x: &[S; NX],
+    u: &[S; NU],
+) -> [S; NPHI] {
+    let acc = team::accelerations(params, stance, x, u);
+    let [p, pd, pdd] = derivatives(params, x, &acc);
+    core::array::from_fn(|k| pdd[k] + pd[k].scale(gains.kd) + p[k].scale(gains.kp))
+}

@@ -1,0 +1,108 @@
+//! Scoring a candidate solution of a [`Problem`]: its cost, broken down, and the largest violation of each
+//! constraint family. Any solver's output can be judged by the same numbers.
+
+use crate::barrier::{psi2, BODIES};
+use crate::cost::CostBreakdown;
+use crate::coupling;
+use crate::problem::{Problem, Trajectory, HORIZON};
+use crate::team::{self, grf_offset, LEGS, NX, ROBOTS};
+
+/// Largest violation of each constraint family, each in its own units.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Violations {
+    /// `max |x_{k+1} − F(x_k, u_k)|`.
+    pub dynamics: f64,
+    /// `max |φ̈ + k_d φ̇ + k_p φ|` over stages `0..N−1`.
+    pub coupling: f64,
+    /// Distance outside the friction pyramids and force bounds; swing-foot forces (N).
+    pub friction: f64,
+    /// `max(0, −ψ₂,k)` over bodies, obstacles, stages.
+    pub barrier: f64,
+    /// `max |x_0 − x_measured|`.
+    pub initial_state: f64,
+}
+
+impl Violations {
+    pub fn max(&self) -> f64 {
+        [
+            self.dynamics,
+            self.coupling,
+            self.friction,
+            self.barrier,
+            self.initial_state,
+        ]
+        .iter()
+        .fold(0.0, |m, v| m.max(*v))
+    }
+}
+
+/// The score of a candidate.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Evaluation {
+    pub cost: CostBreakdown,
+    pub violations: Violations,
+}
+
+fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+}
+
+/// Cost and violations of `traj` as a solution of `problem`.
+pub fn evaluate(problem: &Problem, traj: &Trajectory) -> Evaluation {
+    let m = &problem.model;
+    let w = &m.weights;
+    let mut cost = CostBreakdown::default();
+    let mut v = Violations {
+        initial_state: max_abs_diff(&traj.x[0], &problem.x0),
+        ..Default::default()
+    };
+    for k in 0..HORIZON {
+        let (x, u, stance) = (&traj.x[k], &traj.u[k], &problem.stages[k]);
+        cost.stage_state += w.state_cost(x, &problem.xref[k], 1.0);
+        let (grf, lam) = w.input_cost(u);
+        cost.grf += grf;
+        cost.lambda += lam;
+
+        let next = team::discrete(&m.team, stance, x, u);
+        v.dynamics = v.dynamics.max(max_abs_diff(&next, &traj.x[k + 1]));
+        let c = coupling::residual(&m.team, &m.baumgarte, stance, x, u);
+        v.coupling = c.iter().fold(v.coupling, |a, r| a.max(r.abs()));
+        for i in 0..ROBOTS {
+            for leg in 0..LEGS {
+                let o = grf_offset(i, leg);
+                let f = [u[o], u[o + 1], u[o + 2]];
+                v.friction = v.friction.max(m.friction.violation(f, stance.contact[i][leg]));
+            }
+        }
+        for body in 0..BODIES {
+            for obstacle in problem.obstacles.iter() {
+                let p2 = psi2(&m.cbf, m.team.ts, x, &traj.x[k + 1], body, *obstacle);
+                v.barrier = v.barrier.max(-p2);
+            }
+        }
+    }
+    cost.terminal = w.state_cost::<f64>(&traj.x[HORIZON], &problem.xref[HORIZON], w.terminal_factor);
+    Evaluation { cost, violations: v }
+}
+
+/// Number of decision variables of the problem as FORMULATION.md counts them.
+pub const fn decision_variables() -> usize {
+    (HORIZON + 1) * NX + HORIZON * team::NU
+}
+
+/// Number of constraints as FORMULATION.md counts them, for `obstacles` obstacles: initial state, and per
+/// stage dynamics, coupling, four pyramid faces per foot, and one barrier row per body and obstacle.
+pub const fn constraints(obstacles: usize) -> usize {
+    NX + HORIZON * (NX + coupling::NPHI + ROBOTS * LEGS * crate::friction::FACES + BODIES * obstacles)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_match_the_paper() {
+        assert_eq!(decision_variables(), 596);
+        assert_eq!(constraints(6), 804);
+    }
+}

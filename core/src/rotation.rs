@@ -1,0 +1,69 @@
+//! ZYX Euler angles: `R(θ) = Rz(yaw)·Ry(pitch)·Rx(roll)` maps body to world, and `θ̇ = A(θ) ω` with `ω`
+//! the angular velocity in the world frame (FORMULATION.md).
+
+use crate::scalar::Scalar;
+use crate::vec3::{M3, V3};
+
+/// Rotation matrix body → world of `θ = (roll, pitch, yaw)`.
+pub fn rotation<S: Scalar>(theta: V3<S>) -> M3<S> {
+    let (sr, cr) = (theta[0].sin(), theta[0].cos());
+    let (sp, cp) = (theta[1].sin(), theta[1].cos());
+    let (sy, cy) = (theta[2].sin(), theta[2].cos());
+    [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+}
+
+/// Euler-angle rate matrix: `θ̇ = A(θ) ω`, singular at pitch ±π/2.
+pub fn euler_rate_matrix<S: Scalar>(theta: V3<S>) -> M3<S> {
+    let (sy, cy) = (theta[2].sin(), theta[2].cos());
+    let cp = theta[1].cos();
+    let tp = theta[1].tan();
+    let z = S::zero();
+    [[cy / cp, sy / cp, z], [-sy, cy, z], [cy * tp, sy * tp, S::c(1.0)]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dual::{jacobian, Dual};
+    use crate::vec3::mul;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// R is orthonormal, and Ṙ = [ω]× R when θ̇ = A(θ) ω: the two conventions agree.
+        #[test]
+        fn rotation_and_rate_matrix_agree(
+            r in -1.5f64..1.5, p in -1.4f64..1.4, y in -3.1f64..3.1,
+            w in prop::array::uniform3(-3.0f64..3.0),
+        ) {
+            let th = [r, p, y];
+            let rm = rotation(th);
+            for i in 0..3 {
+                for j in 0..3 {
+                    let d: f64 = (0..3).map(|k| rm[k][i] * rm[k][j]).sum();
+                    let identity = if i == j { 1.0 } else { 0.0 };
+                    prop_assert!((d - identity).abs() < 1e-12, "RᵀR[{}][{}] = {}", i, j, d);
+                }
+            }
+            let thdot = mul(&euler_rate_matrix(th), w);
+            // dR/dθ · θ̇ through dual numbers on the 9 entries of R.
+            let flat = |t: &[Dual<3>; 3]| {
+                let m = rotation(*t);
+                [m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2]]
+            };
+            let mut jac = [[0.0; 3]; 9];
+            jacobian(flat, &th, &mut jac);
+            let skew = [[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]];
+            for i in 0..3 {
+                for j in 0..3 {
+                    let rdot: f64 = (0..3).map(|k| jac[3 * i + j][k] * thdot[k]).sum();
+                    let want: f64 = (0..3).map(|k| skew[i][k] * rm[k][j]).sum();
+                    prop_assert!((rdot - want).abs() < 1e-9, "Rdot[{}][{}] {} vs {}", i, j, rdot, want);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,156 @@
+//! The team model: robot 1 (front), robot 2 (rear) and the payload as three SRBs coupled through the
+//! interaction wrenches `λⁱᴸ` (FORMULATION.md, "Continuous dynamics" and "Discretization").
+//!
+//! Global state (36): `[x¹, x², xᴸ]`. Input per stage (34):
+//! `[f¹_FR, f¹_FL, f¹_RR, f¹_RL, λ¹ᴸ, f²_FR, f²_FL, f²_RR, f²_RL, λ²ᴸ]`.
+
+use crate::rotation::rotation;
+use crate::scalar::Scalar;
+use crate::srb::{self, SrbParams, SrbState, NX_SRB};
+use crate::vec3::{self, V3};
+
+/// Number of robots in the team.
+pub const ROBOTS: usize = 2;
+/// Legs per robot, in the order FR, FL, RR, RL.
+pub const LEGS: usize = 4;
+/// Global state dimension.
+pub const NX: usize = 3 * NX_SRB;
+/// Entries of one interaction wrenches `λ = (fx, fy, fz, τx, τy)`.
+pub const NLAMBDA: usize = 5;
+/// Inputs per robot: four GRFs and its interaction wrench.
+pub const NU_ROBOT: usize = 3 * LEGS + NLAMBDA;
+/// Input dimension per stage.
+pub const NU: usize = ROBOTS * NU_ROBOT;
+/// Index of the payload among the bodies.
+pub const PAYLOAD: usize = 2;
+
+/// Offset of body `b` (0, 1 robots; 2 payload) in the global state.
+pub const fn state_offset(body: usize) -> usize {
+    NX_SRB * body
+}
+
+/// Offset of robot `i`'s GRF on `leg` in the stage input.
+pub const fn grf_offset(robot: usize, leg: usize) -> usize {
+    NU_ROBOT * robot + 3 * leg
+}
+
+/// Offset of robot `i`'s interaction wrench in the stage input.
+pub const fn lambda_offset(robot: usize) -> usize {
+    NU_ROBOT * robot + 3 * LEGS
+}
+
+/// Which feet are on the ground and where, for one stage.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stance {
+    /// `contact[robot][leg]`: true for a stance foot.
+    pub contact: [[bool; LEGS]; ROBOTS],
+    /// `feet[robot][leg]`: foot position, world frame (m).
+    pub feet: [[[f64; 3]; LEGS]; ROBOTS],
+}
+
+/// Integration scheme of the discrete dynamics.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Integrator {
+    /// Forward Euler, the reference formulation.
+    #[default]
+    Euler,
+    /// Classical RK4 with the input held over the step (an option; use it with Baumgarte terms).
+    Rk4,
+}
+
+/// Everything the team model needs to know about the bodies.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TeamParams {
+    pub robot: SrbParams,
+    /// Mount point in the robot's body frame, relative to its CoM (m).
+    pub robot_mount: [f64; 3],
+    pub payload: SrbParams,
+    /// Payload mount points for robots 1 and 2 in the payload's body frame, relative to its CoM (m).
+    pub payload_mounts: [[f64; 3]; ROBOTS],
+    /// Gravitational acceleration (m/s², positive).
+    pub gravity: f64,
+    /// Sampling time of the discretization (s).
+    pub ts: f64,
+    pub integrator: Integrator,
+}
+
+/// The interaction wrench of robot `i` as a force and a torque `(τx, τy, 0)`.
+fn lambda_parts<S: Scalar>(u: &[S; NU], robot: usize) -> (V3<S>, V3<S>) {
+    let o = lambda_offset(robot);
+    ([u[o], u[o + 1], u[o + 2]], [u[o + 3], u[o + 4], S::zero()])
+}
+
+/// Accelerations `(p̈, ω̇)` of all three bodies at state `x` under input `u`.
+pub fn accelerations<S: Scalar>(
+    params: &TeamParams,
+    stance: &Stance,
+    x: &[S; NX],
+    u: &[S; NU],
+) -> [(V3<S>, V3<S>); 3] {
+    let zero = (lift0(), lift0());
+    let mut out = [zero; 3];
+    // Payload wrench accumulates the reactions of both robots.
+    let xl = SrbState::from_slice(&x[state_offset(PAYLOAD)..]);
+    let rl = rotation(xl.theta);
+    let mut fl = lift0::<S>();
+    let mut taul = lift0::<S>();
+    for (i, acc) in out.iter_mut().take(ROBOTS).enumerate() {
+        let xi = SrbState::from_slice(&x[state_offset(i)..]);
+        let r = rotation(xi.theta);
+        let (lf, lt) = lambda_parts(u, i);
+        let s = vec3::mul(&r, vec3::lift(params.robot_mount));
+        let mut f = lf;
+        let mut tau = vec3::add(vec3::cross(s, lf), lt);
+        for leg in 0..LEGS {
+            if stance.contact[i][leg] {
+                let o = grf_offset(i, leg);
+                let g = [u[o], u[o + 1], u[o + 2]];
+                let arm = vec3::sub(vec3::lift(stance.feet[i][leg]), xi.p);
+                f = vec3::add(f, g);
+                tau = vec3::add(tau, vec3::cross(arm, g));
+            }
+        }
+        *acc = srb::accelerations(&params.robot, params.gravity, &r, xi.omega, f, tau);
+        let sl = vec3::mul(&rl, vec3::lift(params.payload_mounts[i]));
+        fl = vec3::sub(fl, lf);
+        taul = vec3::sub(taul, vec3::add(vec3::cross(sl, lf), lt));
+    }
+    out[PAYLOAD] = srb::accelerations(&params.payload, params.gravity, &rl, xl.omega, fl, taul);
+    out
+}
+
+fn lift0<S: Scalar>() -> V3<S> {
+    [S::zero(); 3]
+}
+
+/// Continuous dynamics `ẋ = f(x, u)` of the team.
+pub fn continuous<S: Scalar>(params: &TeamParams, stance: &Stance, x: &[S; NX], u: &[S; NU]) -> [S; NX] {
+    let acc = accelerations(params, stance, x, u);
+    let mut xdot = [S::zero(); NX];
+    for (b, (a, alpha)) in acc.iter().enumerate() {
+        let o = state_offset(b);
+        let xb = SrbState::from_slice(&x[o..]);
+        srb::state_derivative(&xb, *a, *alpha, &mut xdot[o..o + NX_SRB]);
+    }
+    xdot
+}
+
+/// `x + h·k`, elementwise.
+fn axpy<S: Scalar>(x: &[S; NX], h: f64, k: &[S; NX]) -> [S; NX] {
+    core::array::from_fn(|i| x[i] + k[i].scale(h))
+}
+
+/// Discrete dynamics `x_{k+1} = F(x_k, u_k)` over one sampling time.
+pub fn discrete<S: Scalar>(params: &TeamParams, stance: &Stance, x: &[S; NX], u: &[S; NU]) -> [S; NX] {
+    let ts = params.ts;
+    let k1 = continuous(params, stance, x, u);
+    match params.integrator {
+        Integrator::Euler => axpy(x, ts, &k1),
+        Integrator::Rk4 => {
+            let k2 = continuous(params, stance, &axpy(x, 0.5 * ts, &k1), u);
+            let k3 = continuous(params, stance, &axpy(x, 0.5 * ts, &k2), u);
+            let k4 = continuous(params, stance, &axpy(x, ts, &k3), u);
+            core::array::from_fn(|i| x[i] + (k1[i] + (k2[i] + k3[i]).scale(2.0) + k4[i]).scale(ts / 6.0))
+        }
+    }
+}
