@@ -14,6 +14,7 @@ pub mod dual;
 pub mod eval;
 pub mod friction;
 pub mod problem;
+pub mod robot;
 pub mod rotation;
 pub mod scalar;
 pub mod srb;
