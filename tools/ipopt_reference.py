@@ -14,6 +14,10 @@ Usage::
 
     python tools/ipopt_reference.py INSTANCE.json [--out RESULT.json]
         [--tol 1e-8] [--max-iter K] [--warm RESULT.json] [--repeat N] [--quiet]
+        [--init x0|xref] [--bound-relax-factor 0] [--ipopt-print-level 0]
+
+Set up the environment first with ``bash tools/setup-venv.sh`` and run it with
+``.venv/bin/python``.
 
 The problem, exactly as FORMULATION.md states it
 ------------------------------------------------
@@ -49,21 +53,33 @@ Cost (plain quadratic forms, no 1/2)::
 
 Default initial guess (no ``--warm``): ``x_k = x0`` for all k; ``u_k = 0`` except
 ``fz = (2 m_robot + m_payload) g / (number of stance feet at stage k)`` on every
-stance foot.  ``--init xref`` starts the states at ``x_k = xref_k`` instead (same u);
-on standstill.json that takes IPOPT 6 iterations, as in the shipped reference
-result, against 12 from the default start, to the same solution.
+stance foot.  ``--init xref`` starts the states at ``x_k = xref_k`` instead (same u).
+On standstill.json: 15 iterations from the default start, 11 with ``--init xref``;
+with ``--bound-relax-factor 1e-8`` (IPOPT's default) 12 and 6 (the shipped
+reference result says 6); all four reach the same solution.
 
 Result file
 -----------
 The FORMULATION.md fields, plus optional extras: ``lam_g`` (804) and ``lam_x``
 (596) multipliers in CasADi's sign convention (grad f + J_g' lam_g + lam_x = 0),
-usable with ``--warm``; and ``solver`` (IPOPT return status, IPOPT's own final
-scaled ``inf_pr``/``inf_du``, and what ``kkt_residual`` means).
+usable with ``--warm``; ``first_solve_ms`` (time of the first of the ``--repeat``
+calls, which are all included in ``solve_ms``); and ``solver`` (IPOPT return status,
+IPOPT's own final scaled ``inf_pr``/``inf_du``, the largest violation per
+constraint group, and what ``kkt_residual`` means).  Non-finite numbers are
+written as null.
 
 ``kkt_residual`` is the infinity norm of the *unscaled* gradient of the
 Lagrangian, ``|| grad f + J_g' lam_g + lam_x ||_inf``, evaluated by this script at
 the returned primal-dual point.  ``max_violation`` is evaluated by this script
 too: the largest violation of any row or variable bound, in its own units.
+
+IPOPT options: tol (``--tol``, default 1e-8), max_iter, linear_solver mumps, exact
+Hessian, ``bound_relax_factor`` 0 (``--bound-relax-factor``; IPOPT's default 1e-8
+lets inequality rows and bounds be violated by up to 1e-8 * max(1, |bound|)),
+everything else at IPOPT's defaults.  The exact feasibility matters: the
+multipliers of active barrier rows are of order 1e8..1e9 (psi2 is a second
+difference, so it is small in metres), and a 1e-8 relaxation of psi2 >= 0 moves
+the optimal cost by ~1e-6 relative and the forces by ~3e-4 N.
 
 Exit codes: 0 converged, 1 solved but not converged (result still written),
 2 bad instance / warm-start file or bad command line.
@@ -211,7 +227,8 @@ def parse_instance(d: Any) -> Instance:
             raise InputError(f"{name}: entries must be positive")
     contacts_raw = _field(d, "contacts", "")
     if not isinstance(contacts_raw, list) or len(contacts_raw) != N:
-        raise InputError(f"contacts: expected a list of {N} stages")
+        got = f"got {len(contacts_raw)}" if isinstance(contacts_raw, list) else "not a list"
+        raise InputError(f"contacts: expected a list of model.horizon = {N} stages, {got}")
     contacts = np.zeros((N, 2, 4), dtype=bool)
     for k, stage in enumerate(contacts_raw):
         if not isinstance(stage, list) or len(stage) != 2:
@@ -593,10 +610,16 @@ def violations(prob: Problem, w: np.ndarray) -> dict:
 # ----------------------------------------------------------------------------
 
 def make_solver(prob: Problem, tol: float, max_iter: int, warm_duals: bool,
-                print_level: int) -> ca.Function:
-    """IPOPT (MUMPS, exact Hessian) on the NLP."""
+                print_level: int, bound_relax_factor: float = 0.0) -> ca.Function:
+    """IPOPT (MUMPS, exact Hessian) on the NLP.
+
+    ``bound_relax_factor`` defaults to 0 here (IPOPT's own default is 1e-8), so that
+    the returned point satisfies the bounds and inequality rows exactly instead of
+    to within 1e-8 * max(1, |bound|) (1.5e-6 N on fz <= 150).
+    """
     opts = {
         "ipopt.tol": tol,
+        "ipopt.bound_relax_factor": bound_relax_factor,
         "ipopt.max_iter": max_iter,
         "ipopt.linear_solver": "mumps",
         "ipopt.hessian_approximation": "exact",
@@ -623,7 +646,8 @@ def timing_stats(times_ms: list[float]) -> dict:
 
 
 def solve(inst: Instance, tol: float = 1e-8, max_iter: int = 3000, warm: dict | None = None,
-          repeat: int = 1, print_level: int = 0, init: str = "x0", log=print) -> dict:
+          repeat: int = 1, print_level: int = 0, init: str = "x0",
+          bound_relax_factor: float = 0.0, log=print) -> dict:
     """Build the NLP once, solve it ``repeat`` times from the same start; return a result dict."""
     prob = build_problem(inst)
     log(f"decision variables: {prob.n_w}")
@@ -638,7 +662,7 @@ def solve(inst: Instance, tol: float = 1e-8, max_iter: int = 3000, warm: dict | 
         f"{n_fixed} swing-foot force components fixed to 0 (not counted as rows)")
 
     warm_duals = warm is not None and "lam_g" in warm
-    solver = make_solver(prob, tol, max_iter, warm_duals, print_level)
+    solver = make_solver(prob, tol, max_iter, warm_duals, print_level, bound_relax_factor)
     args = {"x0": warm["w"] if warm else initial_guess(inst, init),
             "lbx": prob.lbw, "ubx": prob.ubw, "lbg": prob.lbg, "ubg": prob.ubg}
     if warm_duals:
@@ -669,7 +693,7 @@ def solve(inst: Instance, tol: float = 1e-8, max_iter: int = 3000, warm: dict | 
         "status": STATUS_WORDS.get(ret, ret.lower()),
         "iterations": int(stats.get("iter_count", -1)),
         "cost": float(prob.f_fun(w)),
-        "max_violation": max(viol.values()),
+        "max_violation": float(np.max(list(viol.values()))),   # NaN propagates
         "kkt_residual": float(np.abs(grad_lag).max()),
         "x": X.tolist(),
         "u": U.tolist(),
@@ -681,6 +705,7 @@ def solve(inst: Instance, tol: float = 1e-8, max_iter: int = 3000, warm: dict | 
             "name": "ipopt (casadi " + ca.__version__ + ", mumps, exact hessian)",
             "return_status": ret,
             "tol": tol,
+            "bound_relax_factor": bound_relax_factor,
             "ipopt_inf_pr": float(it["inf_pr"][-1]) if it.get("inf_pr") else None,
             "ipopt_inf_du": float(it["inf_du"][-1]) if it.get("inf_du") else None,
             "kkt_residual_is": "max |grad f + J_g' lam_g + lam_x| (unscaled, own evaluation)",
@@ -688,6 +713,17 @@ def solve(inst: Instance, tol: float = 1e-8, max_iter: int = 3000, warm: dict | 
         },
     }
     return result
+
+
+def finite_or_none(v: Any) -> Any:
+    """Replace non-finite floats (in nested lists/dicts) by None, so the JSON stays valid."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, list):
+        return [finite_or_none(e) for e in v]
+    if isinstance(v, dict):
+        return {k: finite_or_none(e) for k, e in v.items()}
+    return v
 
 
 def format_summary(res: dict) -> str:
@@ -700,10 +736,10 @@ def format_summary(res: dict) -> str:
         f"max_violation:      {res['max_violation']:.3e}  ("
         + ", ".join(f"{k} {v:.1e}" for k, v in res["solver"]["violation_by_group"].items()) + ")",
         f"kkt_residual:       {res['kkt_residual']:.3e}  (unscaled Lagrangian gradient, inf-norm; "
-        f"IPOPT final scaled inf_du {res['solver']['ipopt_inf_du']:.1e})",
+        f"IPOPT final scaled inf_du {res['solver']['ipopt_inf_du'] or float('nan'):.1e})",
         f"solve_ms:           median {t['median']:.3f}  mean {t['mean']:.3f}  p99 {t['p99']:.3f}  "
         f"max {t['max']:.3f}  over {t['repeats']} repeats "
-        f"(first call {res['first_solve_ms']:.3f}, it carries CasADi/IPOPT one-off setup)",
+        f"(first call {res['first_solve_ms']:.3f})",
     ]
     return "\n".join(lines)
 
@@ -722,6 +758,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="solve the same problem N times for timing")
     ap.add_argument("--ipopt-print-level", type=int, default=0,
                     help="IPOPT print_level (default 0; 5 shows the iteration log)")
+    ap.add_argument("--bound-relax-factor", type=float, default=0.0,
+                    help="IPOPT bound_relax_factor (default 0: exact feasibility; IPOPT's default is 1e-8)")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
     args = ap.parse_args(argv)
     if args.repeat < 1:
@@ -745,11 +783,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     res = solve(inst, tol=args.tol, max_iter=args.max_iter, warm=warm, repeat=args.repeat,
-                print_level=0 if args.quiet else args.ipopt_print_level, init=args.init, log=log)
+                print_level=0 if args.quiet else args.ipopt_print_level, init=args.init,
+                bound_relax_factor=args.bound_relax_factor, log=log)
     log(format_summary(res))
     if args.out:
         with open(args.out, "w", encoding="utf-8") as fh:
-            json.dump(res, fh, indent=1)
+            json.dump(finite_or_none(res), fh, indent=1, allow_nan=False)
             fh.write("\n")
         log(f"wrote {args.out}")
     return 0 if res["status"] == "converged" else 1
