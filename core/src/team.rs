@@ -142,15 +142,20 @@ fn axpy<S: Scalar>(x: &[S; NX], h: f64, k: &[S; NX]) -> [S; NX] {
 
 /// Discrete dynamics `x_{k+1} = F(x_k, u_k)` over one sampling time.
 pub fn discrete<S: Scalar>(params: &TeamParams, stance: &Stance, x: &[S; NX], u: &[S; NU]) -> [S; NX] {
+    match params.integrator {
+        Integrator::Euler => axpy(x, params.ts, &continuous(params, stance, x, u)),
+        Integrator::Rk4 => rk4(params, stance, x, u),
+    }
+}
+
+/// One RK4 step, kept out of line: inlined, its temporaries would sit in [`discrete`]'s stack frame even
+/// for Euler steps (tens of kilobytes for dual numbers, which matters on a microcontroller).
+#[inline(never)]
+fn rk4<S: Scalar>(params: &TeamParams, stance: &Stance, x: &[S; NX], u: &[S; NU]) -> [S; NX] {
     let ts = params.ts;
     let k1 = continuous(params, stance, x, u);
-    match params.integrator {
-        Integrator::Euler => axpy(x, ts, &k1),
-        Integrator::Rk4 => {
-            let k2 = continuous(params, stance, &axpy(x, 0.5 * ts, &k1), u);
-            let k3 = continuous(params, stance, &axpy(x, 0.5 * ts, &k2), u);
-            let k4 = continuous(params, stance, &axpy(x, ts, &k3), u);
-            core::array::from_fn(|i| x[i] + (k1[i] + (k2[i] + k3[i]).scale(2.0) + k4[i]).scale(ts / 6.0))
-        }
-    }
+    let k2 = continuous(params, stance, &axpy(x, 0.5 * ts, &k1), u);
+    let k3 = continuous(params, stance, &axpy(x, 0.5 * ts, &k2), u);
+    let k4 = continuous(params, stance, &axpy(x, ts, &k3), u);
+    core::array::from_fn(|i| x[i] + (k1[i] + (k2[i] + k3[i]).scale(2.0) + k4[i]).scale(ts / 6.0))
 }

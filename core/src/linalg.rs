@@ -1,0 +1,270 @@
+//! Dense kernels on fixed-capacity row-major blocks with a run-time active size.
+//!
+//! The NMPC's blocks have compile-time capacities (36 states, up to 24 stance-force components) but the
+//! active input size changes with the contact schedule, so kernels take the active sizes as arguments and
+//! never touch entries beyond them. Loops run `i, k, j` so the innermost one walks a row (vectorizes).
+
+/// A block of `R` rows of capacity `C`.
+pub type Block<const R: usize, const C: usize> = [[f64; C]; R];
+
+/// `c[..m][..n] (+)= a[..m][..k] · b[..k][..n]`; `acc = false` overwrites.
+pub fn mul_nn<const CA: usize, const CB: usize, const CC: usize>(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[[f64; CA]],
+    b: &[[f64; CB]],
+    c: &mut [[f64; CC]],
+    acc: bool,
+) {
+    for i in 0..m {
+        let ci = &mut c[i][..n];
+        if !acc {
+            ci.fill(0.0);
+        }
+        for (l, bl) in b.iter().enumerate().take(k) {
+            let ail = a[i][l];
+            if ail != 0.0 {
+                for (cij, blj) in ci.iter_mut().zip(&bl[..n]) {
+                    *cij += ail * blj;
+                }
+            }
+        }
+    }
+}
+
+/// `c[..m][..n] (+)= a[..k][..m]ᵀ · b[..k][..n]`.
+pub fn mul_tn<const CA: usize, const CB: usize, const CC: usize>(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[[f64; CA]],
+    b: &[[f64; CB]],
+    c: &mut [[f64; CC]],
+    acc: bool,
+) {
+    if !acc {
+        for row in c.iter_mut().take(m) {
+            row[..n].fill(0.0);
+        }
+    }
+    for l in 0..k {
+        let bl = &b[l][..n];
+        for i in 0..m {
+            let ali = a[l][i];
+            if ali != 0.0 {
+                for (cij, blj) in c[i][..n].iter_mut().zip(bl) {
+                    *cij += ali * blj;
+                }
+            }
+        }
+    }
+}
+
+/// `y[..m] (+)= a[..m][..n] · x[..n]`.
+pub fn mul_nv<const CA: usize>(m: usize, n: usize, a: &[[f64; CA]], x: &[f64], y: &mut [f64], acc: bool) {
+    for i in 0..m {
+        let s: f64 = a[i][..n].iter().zip(&x[..n]).map(|(p, q)| p * q).sum();
+        y[i] = if acc { y[i] + s } else { s };
+    }
+}
+
+/// `y[..n] (+)= a[..m][..n]ᵀ · x[..m]`.
+pub fn mul_tv<const CA: usize>(m: usize, n: usize, a: &[[f64; CA]], x: &[f64], y: &mut [f64], acc: bool) {
+    if !acc {
+        y[..n].fill(0.0);
+    }
+    for i in 0..m {
+        let xi = x[i];
+        if xi != 0.0 {
+            for (yj, aij) in y[..n].iter_mut().zip(&a[i][..n]) {
+                *yj += aij * xi;
+            }
+        }
+    }
+}
+
+/// In-place Cholesky `a = L Lᵀ` of the leading `n × n` block (lower triangle used and overwritten).
+/// Returns `false` if a pivot is not positive and finite.
+pub fn cholesky<const C: usize>(n: usize, a: &mut [[f64; C]]) -> bool {
+    for j in 0..n {
+        let mut d = a[j][j];
+        for k in 0..j {
+            d -= a[j][k] * a[j][k];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let d = libm::sqrt(d);
+        a[j][j] = d;
+        for i in j + 1..n {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= a[i][k] * a[j][k];
+            }
+            a[i][j] = s / d;
+        }
+    }
+    true
+}
+
+/// Solves `L Lᵀ x = b` in place for one vector, `l` from [`cholesky`].
+pub fn cholesky_solve<const C: usize>(n: usize, l: &[[f64; C]], b: &mut [f64]) {
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i][k] * b[k];
+        }
+        b[i] = s / l[i][i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= l[k][i] * b[k];
+        }
+        b[i] = s / l[i][i];
+    }
+}
+
+/// Solves `L Lᵀ X = B` in place for `m` right-hand-side columns stored as the rows' first `m` entries of
+/// `b[..n]` (that is, `B` is `n × m`, row-major).
+pub fn cholesky_solve_cols<const C: usize, const CB: usize>(n: usize, m: usize, l: &[[f64; C]], b: &mut [[f64; CB]]) {
+    for i in 0..n {
+        for k in 0..i {
+            let lik = l[i][k];
+            if lik != 0.0 {
+                let (head, tail) = b.split_at_mut(i);
+                for (x, y) in tail[0][..m].iter_mut().zip(&head[k][..m]) {
+                    *x -= lik * y;
+                }
+            }
+        }
+        let inv = 1.0 / l[i][i];
+        for x in b[i][..m].iter_mut() {
+            *x *= inv;
+        }
+    }
+    for i in (0..n).rev() {
+        for k in i + 1..n {
+            let lki = l[k][i];
+            if lki != 0.0 {
+                let (head, tail) = b.split_at_mut(k);
+                for (x, y) in head[i][..m].iter_mut().zip(&tail[0][..m]) {
+                    *x -= lki * y;
+                }
+            }
+        }
+        let inv = 1.0 / l[i][i];
+        for x in b[i][..m].iter_mut() {
+            *x *= inv;
+        }
+    }
+}
+
+/// LU factorization with partial pivoting of the leading `n × n` block, in place. Returns `false` when a
+/// pivot is below `tiny` times the largest entry (numerically singular) or not finite.
+pub fn lu<const C: usize>(n: usize, a: &mut [[f64; C]], piv: &mut [usize]) -> bool {
+    let scale = a.iter().take(n).flat_map(|r| r[..n].iter()).fold(0.0_f64, |m, v| m.max(v.abs()));
+    if !(scale > 0.0 && scale.is_finite()) {
+        return false;
+    }
+    for j in 0..n {
+        let mut p = j;
+        for i in j + 1..n {
+            if a[i][j].abs() > a[p][j].abs() {
+                p = i;
+            }
+        }
+        piv[j] = p;
+        if p != j {
+            a.swap(p, j);
+        }
+        let d = a[j][j];
+        if !(d.abs() > 1e-13 * scale) {
+            return false;
+        }
+        for i in j + 1..n {
+            let f = a[i][j] / d;
+            a[i][j] = f;
+            if f != 0.0 {
+                let (head, tail) = a.split_at_mut(i);
+                for (x, y) in tail[0][j + 1..n].iter_mut().zip(&head[j][j + 1..n]) {
+                    *x -= f * y;
+                }
+            }
+        }
+    }
+    true
+}
+
+/// Solves `A x = b` in place with the factors from [`lu`].
+pub fn lu_solve<const C: usize>(n: usize, a: &[[f64; C]], piv: &[usize], b: &mut [f64]) {
+    for j in 0..n {
+        b.swap(j, piv[j]);
+    }
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[i][k] * b[k];
+        }
+        b[i] = s;
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= a[i][k] * b[k];
+        }
+        b[i] = s / a[i][i];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_and_lu_solve() {
+        let a = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]];
+        let mut l = a;
+        assert!(cholesky(3, &mut l));
+        let mut x = [1.0, 2.0, 3.0];
+        cholesky_solve(3, &l, &mut x);
+        let mut ax = [0.0; 3];
+        mul_nv(3, 3, &a, &x, &mut ax, false);
+        for (v, w) in ax.iter().zip([1.0, 2.0, 3.0]) {
+            assert!((v - w).abs() < 1e-13);
+        }
+        let mut cols = [[1.0, 0.0], [2.0, 1.0], [3.0, 0.0]];
+        cholesky_solve_cols(3, 2, &l, &mut cols);
+        assert!((cols[0][0] - x[0]).abs() < 1e-14 && (cols[2][0] - x[2]).abs() < 1e-14);
+
+        let g = [[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 1.0]];
+        let (mut f, mut piv) = (g, [0; 3]);
+        assert!(lu(3, &mut f, &mut piv));
+        let mut y = [1.0, -1.0, 2.0];
+        lu_solve(3, &f, &piv, &mut y);
+        let mut gy = [0.0; 3];
+        mul_nv(3, 3, &g, &y, &mut gy, false);
+        for (v, w) in gy.iter().zip([1.0, -1.0, 2.0]) {
+            assert!((v - w).abs() < 1e-13);
+        }
+        let mut sing = [[1.0, 2.0], [2.0, 4.0]];
+        assert!(!lu(2, &mut sing, &mut [0; 2]));
+        assert!(!cholesky(2, &mut [[1.0, 2.0], [2.0, 1.0]]));
+    }
+
+    #[test]
+    fn products_respect_active_sizes() {
+        let a = [[1.0, 2.0, 9.0], [3.0, 4.0, 9.0]];
+        let b = [[5.0, 6.0], [7.0, 8.0], [9.0, 9.0]];
+        let mut c = [[0.0; 2]; 2];
+        mul_nn(2, 2, 2, &a, &b, &mut c, false);
+        assert_eq!(c, [[19.0, 22.0], [43.0, 50.0]]);
+        let mut d = [[0.0; 2]; 2];
+        mul_tn(2, 2, 2, &a, &a, &mut d, false);
+        assert_eq!(d, [[10.0, 14.0], [14.0, 20.0]]);
+        let mut y = [0.0; 3];
+        mul_tv(2, 3, &a, &[1.0, 1.0], &mut y, false);
+        assert_eq!(y, [4.0, 6.0, 18.0]);
+    }
+}
