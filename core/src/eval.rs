@@ -47,22 +47,29 @@ fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
 }
 
+/// The cost of `traj`, broken down.
+pub fn evaluate_cost(problem: &Problem, traj: &Trajectory) -> CostBreakdown {
+    let w = &problem.model.weights;
+    let mut cost = CostBreakdown::default();
+    for k in 0..HORIZON {
+        cost.stage_state += w.state_cost(&traj.x[k], &problem.xref[k], 1.0);
+        let (grf, lam) = w.input_cost(&traj.u[k]);
+        cost.grf += grf;
+        cost.lambda += lam;
+    }
+    cost.terminal = w.state_cost::<f64>(&traj.x[HORIZON], &problem.xref[HORIZON], w.terminal_factor);
+    cost
+}
+
 /// Cost and violations of `traj` as a solution of `problem`.
 pub fn evaluate(problem: &Problem, traj: &Trajectory) -> Evaluation {
     let m = &problem.model;
-    let w = &m.weights;
-    let mut cost = CostBreakdown::default();
     let mut v = Violations {
         initial_state: max_abs_diff(&traj.x[0], &problem.x0),
         ..Default::default()
     };
     for k in 0..HORIZON {
         let (x, u, stance) = (&traj.x[k], &traj.u[k], &problem.stages[k]);
-        cost.stage_state += w.state_cost(x, &problem.xref[k], 1.0);
-        let (grf, lam) = w.input_cost(u);
-        cost.grf += grf;
-        cost.lambda += lam;
-
         let next = team::discrete(&m.team, stance, x, u);
         v.dynamics = v.dynamics.max(max_abs_diff(&next, &traj.x[k + 1]));
         let c = coupling::residual(&m.team, &m.baumgarte, stance, x, u);
@@ -81,8 +88,10 @@ pub fn evaluate(problem: &Problem, traj: &Trajectory) -> Evaluation {
             }
         }
     }
-    cost.terminal = w.state_cost::<f64>(&traj.x[HORIZON], &problem.xref[HORIZON], w.terminal_factor);
-    Evaluation { cost, violations: v }
+    Evaluation {
+        cost: evaluate_cost(problem, traj),
+        violations: v,
+    }
 }
 
 /// Number of decision variables of the problem as FORMULATION.md counts them.

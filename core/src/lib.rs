@@ -13,6 +13,8 @@ pub mod coupling;
 pub mod dual;
 pub mod eval;
 pub mod friction;
+pub mod linalg;
+pub mod nmpc;
 pub mod problem;
 pub mod robot;
 pub mod rotation;

@@ -128,7 +128,12 @@ pub fn cholesky_solve<const C: usize>(n: usize, l: &[[f64; C]], b: &mut [f64]) {
 
 /// Solves `L Lᵀ X = B` in place for `m` right-hand-side columns stored as the rows' first `m` entries of
 /// `b[..n]` (that is, `B` is `n × m`, row-major).
-pub fn cholesky_solve_cols<const C: usize, const CB: usize>(n: usize, m: usize, l: &[[f64; C]], b: &mut [[f64; CB]]) {
+pub fn cholesky_solve_cols<const C: usize, const CB: usize>(
+    n: usize,
+    m: usize,
+    l: &[[f64; C]],
+    b: &mut [[f64; CB]],
+) {
     for i in 0..n {
         for k in 0..i {
             let lik = l[i][k];
@@ -164,7 +169,11 @@ pub fn cholesky_solve_cols<const C: usize, const CB: usize>(n: usize, m: usize, 
 /// LU factorization with partial pivoting of the leading `n × n` block, in place. Returns `false` when a
 /// pivot is below `tiny` times the largest entry (numerically singular) or not finite.
 pub fn lu<const C: usize>(n: usize, a: &mut [[f64; C]], piv: &mut [usize]) -> bool {
-    let scale = a.iter().take(n).flat_map(|r| r[..n].iter()).fold(0.0_f64, |m, v| m.max(v.abs()));
+    let scale = a
+        .iter()
+        .take(n)
+        .flat_map(|r| r[..n].iter())
+        .fold(0.0_f64, |m, v| m.max(v.abs()));
     if !(scale > 0.0 && scale.is_finite()) {
         return false;
     }
@@ -180,7 +189,8 @@ pub fn lu<const C: usize>(n: usize, a: &mut [[f64; C]], piv: &mut [usize]) -> bo
             a.swap(p, j);
         }
         let d = a[j][j];
-        if !(d.abs() > 1e-13 * scale) {
+        // Written so that a NaN pivot fails too.
+        if d.abs().partial_cmp(&(1e-13 * scale)) != Some(core::cmp::Ordering::Greater) {
             return false;
         }
         for i in j + 1..n {
@@ -218,6 +228,66 @@ pub fn lu_solve<const C: usize>(n: usize, a: &[[f64; C]], piv: &[usize], b: &mut
     }
 }
 
+/// Solves `Aᵀ x = b` in place with the factors from [`lu`] (`P A = L U`, so `Aᵀ = Uᵀ Lᵀ P`).
+pub fn lu_solve_t<const C: usize>(n: usize, a: &[[f64; C]], piv: &[usize], b: &mut [f64]) {
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[k][i] * b[k];
+        }
+        b[i] = s / a[i][i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= a[k][i] * b[k];
+        }
+        b[i] = s;
+    }
+    for j in (0..n).rev() {
+        b.swap(j, piv[j]);
+    }
+}
+
+/// Solves `A X = B` in place for the `m` columns of `B` (`n × m`, row-major) with the factors from [`lu`].
+pub fn lu_solve_cols<const C: usize, const CB: usize>(
+    n: usize,
+    m: usize,
+    a: &[[f64; C]],
+    piv: &[usize],
+    b: &mut [[f64; CB]],
+) {
+    for j in 0..n {
+        b.swap(j, piv[j]);
+    }
+    for i in 0..n {
+        let (head, tail) = b.split_at_mut(i);
+        for k in 0..i {
+            let f = a[i][k];
+            if f != 0.0 {
+                for (x, y) in tail[0][..m].iter_mut().zip(&head[k][..m]) {
+                    *x -= f * y;
+                }
+            }
+        }
+    }
+    for i in (0..n).rev() {
+        let (head, tail) = b.split_at_mut(i + 1);
+        for k in i + 1..n {
+            let f = a[i][k];
+            if f != 0.0 {
+                for (x, y) in head[i][..m].iter_mut().zip(&tail[k - i - 1][..m]) {
+                    *x -= f * y;
+                }
+            }
+        }
+        let inv = 1.0 / a[i][i];
+        for x in head[i][..m].iter_mut() {
+            *x *= inv;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -248,6 +318,23 @@ mod tests {
         for (v, w) in gy.iter().zip([1.0, -1.0, 2.0]) {
             assert!((v - w).abs() < 1e-13);
         }
+        let mut yt = [1.0, -1.0, 2.0];
+        lu_solve_t(3, &f, &piv, &mut yt);
+        let gt = [
+            [g[0][0], g[1][0], g[2][0]],
+            [g[0][1], g[1][1], g[2][1]],
+            [g[0][2], g[1][2], g[2][2]],
+        ];
+        mul_nv(3, 3, &gt, &yt, &mut gy, false);
+        for (v, w) in gy.iter().zip([1.0, -1.0, 2.0]) {
+            assert!((v - w).abs() < 1e-13);
+        }
+        let mut cols = [[1.0, 5.0], [-1.0, 0.0], [2.0, 1.0]];
+        lu_solve_cols(3, 2, &f, &piv, &mut cols);
+        assert!((cols[0][0] - y[0]).abs() < 1e-13 && (cols[2][0] - y[2]).abs() < 1e-13);
+        let mut c1 = [5.0, 0.0, 1.0];
+        lu_solve(3, &f, &piv, &mut c1);
+        assert!((cols[1][1] - c1[1]).abs() < 1e-13);
         let mut sing = [[1.0, 2.0], [2.0, 4.0]];
         assert!(!lu(2, &mut sing, &mut [0; 2]));
         assert!(!cholesky(2, &mut [[1.0, 2.0], [2.0, 1.0]]));

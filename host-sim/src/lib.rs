@@ -4,3 +4,4 @@
 pub mod evaluate;
 pub mod instance;
 pub mod solution;
+pub mod solve;

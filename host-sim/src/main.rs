@@ -5,9 +5,11 @@ use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tandem_core::eval::evaluate;
+use tandem_core::nmpc::{IterationLog, Nmpc, Options};
 use tandem_sim::evaluate::EvalReport;
 use tandem_sim::instance::load_problem;
 use tandem_sim::solution::ResultFile;
+use tandem_sim::solve::{result_file, solve_repeated, StartFrom};
 
 #[derive(Parser)]
 #[command(
@@ -33,11 +35,44 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Solve an instance with tandem's interior-point NMPC and write the result file.
+    Solve {
+        /// Problem instance (FORMULATION.md JSON).
+        instance: PathBuf,
+        /// Solve this many times from the same start and report timing statistics.
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
+        /// Start every solve from scratch (the default unless --warm is given).
+        #[arg(long, conflicts_with = "warm")]
+        cold: bool,
+        /// Start every solve from this result file's trajectory.
+        #[arg(long)]
+        warm: Option<PathBuf>,
+        /// Iteration cap.
+        #[arg(long, default_value_t = 10)]
+        max_iter: usize,
+        /// Convergence tolerance.
+        #[arg(long, default_value_t = 1e-8)]
+        tol: f64,
+        /// Write the result file here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Print the KKT measures of every iteration.
+        #[arg(long)]
+        trace: bool,
+    },
 }
 
 fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;
     std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn print_iteration(l: &IterationLog) {
+    println!(
+        "iter {:>3}  primal {:.3e}  dual {:.3e}  compl {:.3e}  alpha {:.2e} / {:.2e}",
+        l.iteration, l.primal, l.dual, l.complementarity, l.alpha_primal, l.alpha_dual
+    );
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -55,6 +90,66 @@ fn run(cli: Cli) -> Result<()> {
             print!("{}", report.to_text());
             if let Some(out) = json {
                 write_json(&out, &report)?;
+            }
+            Ok(())
+        }
+        Command::Solve {
+            instance,
+            repeat,
+            cold: _,
+            warm,
+            max_iter,
+            tol,
+            json,
+            trace,
+        } => {
+            let problem = load_problem(&instance)?;
+            let from = match warm {
+                Some(path) => StartFrom::Trajectory(Box::new(
+                    ResultFile::read(&path)?
+                        .to_trajectory()
+                        .with_context(|| format!("invalid warm start {}", path.display()))?,
+                )),
+                None => StartFrom::Cold,
+            };
+            let mut solver = Box::new(Nmpc::new(Options {
+                max_iter,
+                tol,
+                ..Options::default()
+            }));
+            if trace {
+                solver.trace = Some(print_iteration);
+            }
+            let (info, traj, timing) = solve_repeated(&problem, &mut solver, &from, repeat);
+            println!(
+                "status {}  iterations {}  cost {:.10e}  max violation {:.3e}  KKT residual {:.3e}",
+                info.status.as_str(),
+                info.iterations,
+                info.cost,
+                info.max_violation,
+                info.kkt_residual
+            );
+            if info.relaxed_rows > 0 {
+                println!(
+                    "relaxed barrier rows: {} (largest {:.3e} m)",
+                    info.relaxed_rows, info.max_relaxation
+                );
+                for r in solver.relaxations(&problem) {
+                    println!(
+                        "  stage {} body {} obstacle {}: {:.3e} m",
+                        r.stage, r.body, r.obstacle, r.amount
+                    );
+                }
+            }
+            println!(
+                "solve ms over {} repeats: median {:.4}  mean {:.4}  p99 {:.4}  max {:.4}",
+                timing.repeats, timing.median, timing.mean, timing.p99, timing.max
+            );
+            if let Some(out) = json {
+                write_json(&out, &result_file(&info, &traj, timing))?;
+            }
+            if let tandem_core::nmpc::Status::InvalidInput(e) = info.status {
+                anyhow::bail!("invalid input: {e}");
             }
             Ok(())
         }

@@ -51,7 +51,11 @@ pub struct StageLayout {
 
 impl StageLayout {
     pub fn new(stance: &Stance, obstacles: usize) -> Self {
-        let mut l = StageLayout { vidx: [0; NF], nv: 0, active: [false; NR] };
+        let mut l = StageLayout {
+            vidx: [0; NF],
+            nv: 0,
+            active: [false; NR],
+        };
         for foot in 0..FEET {
             if stance.contact[foot / LEGS][foot % LEGS] {
                 for c in 0..3 {

@@ -1,0 +1,529 @@
+//! The structured Newton system of the NMPC, solved stage by stage.
+//!
+//! Per stage the interior-point step is an equality-constrained QP in `(dx_k, du_k)`:
+//! - the ten coupling rows are affine in the interaction wrenches `λ`, and `∂(coupling)/∂λ` is invertible, so
+//!   `dλ = T_x dx + T_v dv + t` is eliminated stage by stage (`v`: the stance-force components; swing-foot
+//!   forces are not variables at all);
+//! - barrier rows tie `x_k` to `x_{k+1}`: their cross term is folded into stage `k` through the linearized
+//!   dynamics `dx_{k+1} = A' dx_k + B' dv_k + d'` (exact on the QP's feasible set), their pure `x_{k+1}`
+//!   part goes to stage `k + 1`;
+//! - a Riccati recursion over the reduced stages gives the step; one factorization serves both the
+//!   predictor and the corrector right-hand sides.
+//!
+//! Multipliers are recovered in the NLP's own sign convention (`L = f − νᵀ(F − x⁺) − μᵀc − zᵀ(g − s)`).
+
+use super::layout::{barrier_row, lambda_index, StageLayout, FEET, FRICTION_ROWS, NF, NLAM, NR, NRF};
+use super::stage::{friction_rows, planar_indices, StageJacobians, StageRows};
+use crate::barrier::BODIES;
+use crate::coupling::NPHI;
+use crate::friction::FrictionParams;
+use crate::linalg::{
+    cholesky, cholesky_solve, cholesky_solve_cols, lu, lu_solve, lu_solve_cols, lu_solve_t, mul_nn, mul_nv,
+    mul_tn, mul_tv,
+};
+use crate::problem::{HORIZON, MAX_OBSTACLES};
+use crate::team::{NU, NX};
+
+const N: usize = HORIZON;
+
+/// What the factorization keeps of one stage.
+#[derive(Clone, Copy)]
+struct StageFactor {
+    layout: StageLayout,
+    /// Reduced dynamics `A' = A + B_λ T_x`, `B' = B_v + B_λ T_v`.
+    ap: [[f64; NX]; NX],
+    bp: [[f64; NF]; NX],
+    /// `B_λ`, the wrench columns of `B`.
+    bl: [[f64; NLAM]; NX],
+    /// The wrench elimination `dλ = T_x dx + T_v dv + t` (`t` is per right-hand side).
+    tx: [[f64; NX]; NLAM],
+    tv: [[f64; NF]; NLAM],
+    /// LU factors of `∂(coupling)/∂λ`.
+    dl: [[f64; NLAM]; NLAM],
+    piv: [usize; NLAM],
+    /// Feedback `dv = K dx + k` and the Cholesky factor of the reduced input Hessian.
+    k: [[f64; NX]; NF],
+    rchol: [[f64; NF]; NF],
+    /// Cost-to-go Hessian of the next stage, `P_{k+1}`.
+    p_next: [[f64; NX]; NX],
+    /// Barrier cross terms `Σ σ ga gbᵀ` per body, in `(px, py, vx, vy)` coordinates.
+    cross: [[[f64; 4]; 4]; BODIES],
+}
+
+impl StageFactor {
+    const ZERO: StageFactor = StageFactor {
+        layout: StageLayout {
+            vidx: [0; NF],
+            nv: 0,
+            active: [false; NR],
+        },
+        ap: [[0.0; NX]; NX],
+        bp: [[0.0; NF]; NX],
+        bl: [[0.0; NLAM]; NX],
+        tx: [[0.0; NX]; NLAM],
+        tv: [[0.0; NF]; NLAM],
+        dl: [[0.0; NLAM]; NLAM],
+        piv: [0; NLAM],
+        k: [[0.0; NX]; NF],
+        rchol: [[0.0; NF]; NF],
+        p_next: [[0.0; NX]; NX],
+        cross: [[[0.0; 4]; 4]; BODIES],
+    };
+}
+
+/// Scratch blocks of one factorization step (kept in the workspace, not on the stack).
+#[derive(Clone, Copy)]
+struct Scratch {
+    q: [[f64; NX]; NX],
+    s: [[f64; NX]; NF],
+    r: [[f64; NF]; NF],
+    pa: [[f64; NX]; NX],
+    pb: [[f64; NF]; NX],
+    w: [[f64; NX]; NLAM],
+    wv: [[f64; NF]; NLAM],
+}
+
+/// Why a factorization failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KktError {
+    /// `∂(coupling)/∂λ` is singular at this point.
+    Coupling,
+    /// The reduced input Hessian is not positive definite.
+    Hessian,
+}
+
+/// Inputs of one right-hand side: the objective gradient, the row weights `z − γ`, the dynamics defects
+/// `F(x_k, u_k) − x_{k+1}` and the coupling rows.
+pub struct Rhs<'a> {
+    pub gx: &'a [[f64; NX]; N + 1],
+    pub gu: &'a [[f64; NU]; N],
+    pub w: &'a [[f64; NR]; N],
+    pub defect: &'a [[f64; NX]; N],
+    pub coupling: &'a [[f64; NPHI]; N],
+    pub rows: &'a [StageRows; N],
+}
+
+/// The step and the multiplier estimates it implies.
+#[derive(Clone, Copy)]
+pub struct Step {
+    pub dx: [[f64; NX]; N + 1],
+    pub du: [[f64; NU]; N],
+    /// Multipliers of the dynamics rows `x_{k+1} = F(x_k, u_k)`, indexed by `k + 1` (entry 0 unused).
+    pub nu: [[f64; NX]; N + 1],
+    /// Multipliers of the coupling rows.
+    pub mu: [[f64; NPHI]; N],
+}
+
+impl Step {
+    pub const ZERO: Step = Step {
+        dx: [[0.0; NX]; N + 1],
+        du: [[0.0; NU]; N],
+        nu: [[0.0; NX]; N + 1],
+        mu: [[0.0; NPHI]; N],
+    };
+}
+
+/// The factorization workspace.
+pub struct Kkt {
+    stages: [StageFactor; N],
+    scratch: Scratch,
+    /// Linear terms of the cost-to-go, `p_k`, and the per-stage pieces of a right-hand side.
+    p: [[f64; NX]; N + 1],
+    kff: [[f64; NF]; N],
+    dprime: [[f64; NX]; N],
+    t: [[f64; NLAM]; N],
+    friction: FrictionParams,
+    /// Input Hessian of the wrenches (diagonal), per stage.
+    hl: [[f64; NLAM]; N],
+}
+
+/// Adds `Σ σ g gᵀ` of body `b`'s planar coordinates to a state Hessian.
+fn add_planar_outer(q: &mut [[f64; NX]; NX], b: usize, sigma: f64, g: &[f64; 4]) {
+    let idx = planar_indices(b);
+    for i in 0..4 {
+        for j in 0..4 {
+            q[idx[i]][idx[j]] += sigma * g[i] * g[j];
+        }
+    }
+}
+
+/// `q −= Σ w g` over a stage's active barrier rows, `g` their planar gradients at one of the two stages.
+fn subtract_rows(q: &mut [f64; NX], layout: &StageLayout, w: &[f64; NR], g: &[[f64; 4]; NR - NRF]) {
+    for b in 0..BODIES {
+        let idx = planar_indices(b);
+        for l in 0..MAX_OBSTACLES {
+            let slot = barrier_row(b, l);
+            if layout.active[slot] {
+                for i in 0..4 {
+                    q[idx[i]] -= w[slot] * g[slot - NRF][i];
+                }
+            }
+        }
+    }
+}
+
+/// `q += X d` for the barrier cross terms `X` (per body, planar coordinates).
+fn add_cross_d(q: &mut [f64; NX], cross: &[[[f64; 4]; 4]; BODIES], d: &[f64; NX]) {
+    for (b, x) in cross.iter().enumerate() {
+        let idx = planar_indices(b);
+        for i in 0..4 {
+            for j in 0..4 {
+                q[idx[i]] += x[i][j] * d[idx[j]];
+            }
+        }
+    }
+}
+
+impl Default for Kkt {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Kkt {
+    pub const fn new() -> Self {
+        Kkt {
+            stages: [StageFactor::ZERO; N],
+            scratch: Scratch {
+                q: [[0.0; NX]; NX],
+                s: [[0.0; NX]; NF],
+                r: [[0.0; NF]; NF],
+                pa: [[0.0; NX]; NX],
+                pb: [[0.0; NF]; NX],
+                w: [[0.0; NX]; NLAM],
+                wv: [[0.0; NF]; NLAM],
+            },
+            p: [[0.0; NX]; N + 1],
+            kff: [[0.0; NF]; N],
+            dprime: [[0.0; NX]; N],
+            t: [[0.0; NLAM]; N],
+            friction: FrictionParams { mu: 0.0, fz_max: 0.0 },
+            hl: [[0.0; NLAM]; N],
+        }
+    }
+
+    /// Starts a factorization: the terminal Hessian `P_N` from the objective's diagonal `hx_n` and the
+    /// `x_N` part of stage `N − 1`'s barrier rows.
+    pub fn begin(
+        &mut self,
+        friction: FrictionParams,
+        hx_n: &[f64; NX],
+        sigma_last: &[f64; NR],
+        rows_last: &StageRows,
+        layout_last: &StageLayout,
+    ) {
+        self.friction = friction;
+        let p = &mut self.stages[N - 1].p_next;
+        *p = [[0.0; NX]; NX];
+        for i in 0..NX {
+            p[i][i] = hx_n[i];
+        }
+        for b in 0..BODIES {
+            for l in 0..MAX_OBSTACLES {
+                let slot = barrier_row(b, l);
+                if layout_last.active[slot] {
+                    add_planar_outer(p, b, sigma_last[slot], &rows_last.gb[slot - NRF]);
+                }
+            }
+        }
+    }
+
+    /// Factors stage `k` (call for `k = N − 1` down to 0, after [`Kkt::begin`]). `hx`, `hu` are the
+    /// objective Hessian's diagonals; `sigma` the rows' barrier weights at stages `k` and `k − 1`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn factor_stage(
+        &mut self,
+        k: usize,
+        layout: &StageLayout,
+        jac: &StageJacobians,
+        hx: &[f64; NX],
+        hu: &[f64; NU],
+        sigma: &[f64; NR],
+        rows: &StageRows,
+        prev: Option<(&[f64; NR], &StageRows, &StageLayout)>,
+    ) -> Result<(), KktError> {
+        let (grad, _) = friction_rows(&self.friction);
+        let (st, sc) = (&mut self.stages[k], &mut self.scratch);
+        st.layout = *layout;
+        let nv = layout.nv;
+
+        // Wrench elimination.
+        for i in 0..NLAM {
+            for j in 0..NLAM {
+                st.dl[i][j] = jac.cu[i][lambda_index(j)];
+            }
+            self.hl[k][i] = hu[lambda_index(i)];
+        }
+        if !lu(NLAM, &mut st.dl, &mut st.piv) {
+            return Err(KktError::Coupling);
+        }
+        for i in 0..NLAM {
+            for j in 0..NX {
+                st.tx[i][j] = -jac.cx[i][j];
+            }
+            for v in 0..nv {
+                st.tv[i][v] = -jac.cu[i][layout.vidx[v]];
+            }
+        }
+        lu_solve_cols(NLAM, NX, &st.dl, &st.piv, &mut st.tx);
+        lu_solve_cols(NLAM, nv, &st.dl, &st.piv, &mut st.tv);
+        for i in 0..NX {
+            for j in 0..NLAM {
+                st.bl[i][j] = jac.b[i][lambda_index(j)];
+            }
+            st.ap[i] = jac.a[i];
+            for v in 0..nv {
+                st.bp[i][v] = jac.b[i][layout.vidx[v]];
+            }
+        }
+        mul_nn(NX, NX, NLAM, &st.bl, &st.tx, &mut st.ap, true);
+        mul_nn(NX, nv, NLAM, &st.bl, &st.tv, &mut st.bp, true);
+
+        // Stage Hessian: objective, rows, eliminated wrenches, barrier cross terms.
+        sc.q = [[0.0; NX]; NX];
+        for i in 0..NX {
+            sc.q[i][i] = hx[i];
+        }
+        for i in 0..nv {
+            sc.r[i][..nv].fill(0.0);
+            sc.r[i][i] = hu[layout.vidx[i]];
+        }
+        let mut v0 = 0;
+        for foot in 0..FEET {
+            if !layout.active[foot * FRICTION_ROWS] {
+                continue;
+            }
+            for (r, g) in grad.iter().enumerate() {
+                let sg = sigma[foot * FRICTION_ROWS + r];
+                for i in 0..3 {
+                    for j in 0..3 {
+                        sc.r[v0 + i][v0 + j] += sg * g[i] * g[j];
+                    }
+                }
+            }
+            v0 += 3;
+        }
+        st.cross = [[[0.0; 4]; 4]; BODIES];
+        for b in 0..BODIES {
+            for l in 0..MAX_OBSTACLES {
+                let slot = barrier_row(b, l);
+                if layout.active[slot] {
+                    let (ga, gb, sg) = (&rows.ga[slot - NRF], &rows.gb[slot - NRF], sigma[slot]);
+                    add_planar_outer(&mut sc.q, b, sg, ga);
+                    for i in 0..4 {
+                        for j in 0..4 {
+                            st.cross[b][i][j] += sg * ga[i] * gb[j];
+                        }
+                    }
+                }
+                if let Some((sp, rp, lp)) = prev {
+                    if lp.active[slot] {
+                        add_planar_outer(&mut sc.q, b, sp[slot], &rp.gb[slot - NRF]);
+                    }
+                }
+            }
+        }
+        for i in 0..NLAM {
+            for j in 0..NX {
+                sc.w[i][j] = self.hl[k][i] * st.tx[i][j];
+            }
+            for v in 0..nv {
+                sc.wv[i][v] = self.hl[k][i] * st.tv[i][v];
+            }
+        }
+        mul_tn(NX, NX, NLAM, &st.tx, &sc.w, &mut sc.q, true);
+        mul_tn(nv, NX, NLAM, &st.tv, &sc.w, &mut sc.s, false);
+        mul_tn(nv, nv, NLAM, &st.tv, &sc.wv, &mut sc.r, true);
+        if k > 0 {
+            for b in 0..BODIES {
+                let idx = planar_indices(b);
+                for i in 0..4 {
+                    for j in 0..4 {
+                        let x = st.cross[b][i][j];
+                        if x == 0.0 {
+                            continue;
+                        }
+                        // dx_kᵀ X dx_{k+1} with dx_{k+1} = A' dx_k + B' dv + d'.
+                        for c in 0..NX {
+                            let v = x * st.ap[idx[j]][c];
+                            sc.q[idx[i]][c] += v;
+                            sc.q[c][idx[i]] += v;
+                        }
+                        for v in 0..nv {
+                            sc.s[v][idx[i]] += x * st.bp[idx[j]][v];
+                        }
+                    }
+                }
+            }
+        }
+
+        // Riccati step.
+        mul_nn(NX, NX, NX, &st.p_next, &st.ap, &mut sc.pa, false);
+        mul_nn(NX, nv, NX, &st.p_next, &st.bp, &mut sc.pb, false);
+        mul_tn(nv, nv, NX, &st.bp, &sc.pb, &mut sc.r, true);
+        mul_tn(nv, NX, NX, &st.bp, &sc.pa, &mut sc.s, true);
+        st.rchol = sc.r;
+        if !cholesky(nv, &mut st.rchol) {
+            return Err(KktError::Hessian);
+        }
+        if k == 0 {
+            return Ok(());
+        }
+        for v in 0..nv {
+            st.k[v] = sc.s[v];
+        }
+        cholesky_solve_cols(nv, NX, &st.rchol, &mut st.k);
+        for row in st.k.iter_mut().take(nv) {
+            for e in row.iter_mut() {
+                *e = -*e;
+            }
+        }
+        mul_tn(NX, NX, NX, &st.ap, &sc.pa, &mut sc.q, true);
+        mul_tn(NX, NX, nv, &sc.s, &st.k, &mut sc.q, true);
+        let prev_p = &mut self.stages[k - 1].p_next;
+        for i in 0..NX {
+            for j in 0..NX {
+                prev_p[i][j] = 0.5 * (sc.q[i][j] + sc.q[j][i]);
+            }
+        }
+        Ok(())
+    }
+
+    /// The step for one right-hand side, with the multipliers. `hx`/`hu` are not needed: the Hessian is
+    /// in the factors; only the wrench weights are (for the coupling multipliers).
+    pub fn solve(&mut self, rhs: &Rhs, step: &mut Step) {
+        let (grad, _) = friction_rows(&self.friction);
+        // Terminal linear term.
+        self.p[N] = rhs.gx[N];
+        subtract_rows(
+            &mut self.p[N],
+            &self.stages[N - 1].layout,
+            &rhs.w[N - 1],
+            &rhs.rows[N - 1].gb,
+        );
+        for k in (0..N).rev() {
+            let st = &self.stages[k];
+            let nv = st.layout.nv;
+            let mut qx = rhs.gx[k];
+            let mut qv = [0.0; NF];
+            let mut ql = [0.0; NLAM];
+            for v in 0..nv {
+                qv[v] = rhs.gu[k][st.layout.vidx[v]];
+            }
+            for j in 0..NLAM {
+                ql[j] = rhs.gu[k][lambda_index(j)];
+            }
+            // Row terms −Σ w ∇g.
+            let mut v0 = 0;
+            for foot in 0..FEET {
+                if !st.layout.active[foot * FRICTION_ROWS] {
+                    continue;
+                }
+                for (r, g) in grad.iter().enumerate() {
+                    let w = rhs.w[k][foot * FRICTION_ROWS + r];
+                    for i in 0..3 {
+                        qv[v0 + i] -= w * g[i];
+                    }
+                }
+                v0 += 3;
+            }
+            subtract_rows(&mut qx, &st.layout, &rhs.w[k], &rhs.rows[k].ga);
+            if k > 0 {
+                subtract_rows(
+                    &mut qx,
+                    &self.stages[k - 1].layout,
+                    &rhs.w[k - 1],
+                    &rhs.rows[k - 1].gb,
+                );
+            }
+            // Wrench elimination offset.
+            let t = &mut self.t[k];
+            for j in 0..NLAM {
+                t[j] = -rhs.coupling[k][j];
+            }
+            lu_solve(NLAM, &st.dl, &st.piv, t);
+            let d = &mut self.dprime[k];
+            *d = rhs.defect[k];
+            mul_nv(NX, NLAM, &st.bl, t, d, true);
+            let mut lt = [0.0; NLAM];
+            for j in 0..NLAM {
+                lt[j] = self.hl[k][j] * t[j] + ql[j];
+            }
+            mul_tv(NLAM, NX, &st.tx, &lt, &mut qx, true);
+            mul_tv(NLAM, nv, &st.tv, &lt, &mut qv, true);
+            if k > 0 {
+                add_cross_d(&mut qx, &st.cross, d);
+            }
+            // e = P d' + p; r̂ = q_v + B'ᵀ e; k = −R̂⁻¹ r̂; p_k = q_x + A'ᵀ e + Kᵀ r̂.
+            let mut e = self.p[k + 1];
+            mul_nv(NX, NX, &st.p_next, d, &mut e, true);
+            mul_tv(NX, nv, &st.bp, &e, &mut qv, true);
+            let rhat = qv;
+            let kff = &mut self.kff[k];
+            for v in 0..nv {
+                kff[v] = -rhat[v];
+            }
+            cholesky_solve(nv, &st.rchol, kff);
+            if k > 0 {
+                let mut pk = qx;
+                mul_tv(NX, NX, &st.ap, &e, &mut pk, true);
+                mul_tv(nv, NX, &st.k, &rhat, &mut pk, true);
+                self.p[k] = pk;
+            }
+        }
+        // Forward rollout and multipliers.
+        step.dx[0] = [0.0; NX];
+        for k in 0..N {
+            let st = &self.stages[k];
+            let nv = st.layout.nv;
+            let mut dv = self.kff[k];
+            if k > 0 {
+                mul_nv(nv, NX, &st.k, &step.dx[k], &mut dv, true);
+            }
+            let mut dl = self.t[k];
+            mul_nv(NLAM, NX, &st.tx, &step.dx[k], &mut dl, true);
+            mul_nv(NLAM, nv, &st.tv, &dv, &mut dl, true);
+            let mut xn = self.dprime[k];
+            mul_nv(NX, NX, &st.ap, &step.dx[k], &mut xn, true);
+            mul_nv(NX, nv, &st.bp, &dv, &mut xn, true);
+            step.dx[k + 1] = xn;
+            let du = &mut step.du[k];
+            *du = [0.0; NU];
+            for v in 0..nv {
+                du[st.layout.vidx[v]] = dv[v];
+            }
+            for j in 0..NLAM {
+                du[lambda_index(j)] = dl[j];
+            }
+            // ν_{k+1} = −(P_{k+1} dx_{k+1} + p_{k+1}) − Xᵀ dx_k.
+            let mut nu = self.p[k + 1];
+            mul_nv(NX, NX, &st.p_next, &step.dx[k + 1], &mut nu, true);
+            for e in nu.iter_mut() {
+                *e = -*e;
+            }
+            if k > 0 {
+                for b in 0..BODIES {
+                    let idx = planar_indices(b);
+                    for i in 0..4 {
+                        for j in 0..4 {
+                            nu[idx[j]] -= st.cross[b][i][j] * step.dx[k][idx[i]];
+                        }
+                    }
+                }
+            }
+            step.nu[k + 1] = nu;
+            // D_λᵀ μ = H_λ dλ + g_λ − B_λᵀ ν_{k+1}.
+            let mut m = [0.0; NLAM];
+            for j in 0..NLAM {
+                m[j] = self.hl[k][j] * dl[j] + rhs.gu[k][lambda_index(j)];
+            }
+            let mut bn = [0.0; NLAM];
+            mul_tv(NX, NLAM, &st.bl, &nu, &mut bn, false);
+            for j in 0..NLAM {
+                m[j] -= bn[j];
+            }
+            lu_solve_t(NLAM, &st.dl, &st.piv, &mut m);
+            step.mu[k] = m;
+        }
+    }
+}
