@@ -4,9 +4,10 @@
 //! - the ten coupling rows are affine in the interaction wrenches `λ`, and `∂(coupling)/∂λ` is invertible, so
 //!   `dλ = T_x dx + T_v dv + t` is eliminated stage by stage (`v`: the stance-force components; swing-foot
 //!   forces are not variables at all);
-//! - barrier rows tie `x_k` to `x_{k+1}`: their cross term is folded into stage `k` through the linearized
-//!   dynamics `dx_{k+1} = A' dx_k + B' dv_k + d'` (exact on the QP's feasible set), their pure `x_{k+1}`
-//!   part goes to stage `k + 1`;
+//! - barrier rows tie `x_k` to `x_{k+1}`: they are expressed in stage `k`'s variables through the
+//!   linearized dynamics `dx_{k+1} = A' dx_k + B' dv_k + d'` (exact on the QP's feasible set), so their
+//!   barrier terms enter the stage Hessian as one positive semidefinite block per body (no large terms
+//!   split across stages that would have to cancel);
 //! - a Riccati recursion over the reduced stages gives the step; one factorization serves both the
 //!   predictor and the corrector right-hand sides.
 //!
@@ -46,8 +47,11 @@ struct StageFactor {
     rchol: [[f64; NF]; NF],
     /// Cost-to-go Hessian of the next stage, `P_{k+1}`.
     p_next: [[f64; NX]; NX],
-    /// Barrier cross terms `Σ σ ga gbᵀ` per body, in `(px, py, vx, vy)` coordinates.
-    cross: [[[f64; 4]; 4]; BODIES],
+    /// Barrier weights per body: `W = Σ σ [ga; gb][ga; gb]ᵀ` over its rows, in the planar coordinates at
+    /// stages `k` and `k + 1`.
+    wb: [[[f64; 8]; 8]; BODIES],
+    /// The rows' barrier weights `σ`.
+    sigma: [f64; NR],
 }
 
 impl StageFactor {
@@ -67,7 +71,8 @@ impl StageFactor {
         k: [[0.0; NX]; NF],
         rchol: [[0.0; NF]; NF],
         p_next: [[0.0; NX]; NX],
-        cross: [[[0.0; 4]; 4]; BODIES],
+        wb: [[[0.0; 8]; 8]; BODIES],
+        sigma: [0.0; NR],
     };
 }
 
@@ -137,41 +142,17 @@ pub struct Kkt {
     hl: [[f64; NLAM]; N],
 }
 
-/// Adds `Σ σ g gᵀ` of body `b`'s planar coordinates to a state Hessian.
-fn add_planar_outer(q: &mut [[f64; NX]; NX], b: usize, sigma: f64, g: &[f64; 4]) {
-    let idx = planar_indices(b);
-    for i in 0..4 {
-        for j in 0..4 {
-            q[idx[i]][idx[j]] += sigma * g[i] * g[j];
-        }
-    }
+/// `[ga; gb]` of a barrier row.
+fn row_vector(rows: &StageRows, slot: usize) -> [f64; 8] {
+    let (a, b) = (&rows.ga[slot - NRF], &rows.gb[slot - NRF]);
+    [a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]]
 }
 
-/// `q −= Σ w g` over a stage's active barrier rows, `g` their planar gradients at one of the two stages.
-fn subtract_rows(q: &mut [f64; NX], layout: &StageLayout, w: &[f64; NR], g: &[[f64; 4]; NR - NRF]) {
-    for b in 0..BODIES {
-        let idx = planar_indices(b);
-        for l in 0..MAX_OBSTACLES {
-            let slot = barrier_row(b, l);
-            if layout.active[slot] {
-                for i in 0..4 {
-                    q[idx[i]] -= w[slot] * g[slot - NRF][i];
-                }
-            }
-        }
-    }
-}
-
-/// `q += X d` for the barrier cross terms `X` (per body, planar coordinates).
-fn add_cross_d(q: &mut [f64; NX], cross: &[[[f64; 4]; 4]; BODIES], d: &[f64; NX]) {
-    for (b, x) in cross.iter().enumerate() {
-        let idx = planar_indices(b);
-        for i in 0..4 {
-            for j in 0..4 {
-                q[idx[i]] += x[i][j] * d[idx[j]];
-            }
-        }
-    }
+/// Active barrier slots of body `b` at a stage.
+fn body_slots(layout: &StageLayout, b: usize) -> impl Iterator<Item = usize> + '_ {
+    (0..MAX_OBSTACLES)
+        .map(move |l| barrier_row(b, l))
+        .filter(move |slot| layout.active[*slot])
 }
 
 impl Default for Kkt {
@@ -202,34 +183,18 @@ impl Kkt {
         }
     }
 
-    /// Starts a factorization: the terminal Hessian `P_N` from the objective's diagonal `hx_n` and the
-    /// `x_N` part of stage `N − 1`'s barrier rows.
-    pub fn begin(
-        &mut self,
-        friction: FrictionParams,
-        hx_n: &[f64; NX],
-        sigma_last: &[f64; NR],
-        rows_last: &StageRows,
-        layout_last: &StageLayout,
-    ) {
+    /// Starts a factorization: the terminal Hessian `P_N`, the objective's diagonal `hx_n`.
+    pub fn begin(&mut self, friction: FrictionParams, hx_n: &[f64; NX]) {
         self.friction = friction;
         let p = &mut self.stages[N - 1].p_next;
         *p = [[0.0; NX]; NX];
         for i in 0..NX {
             p[i][i] = hx_n[i];
         }
-        for b in 0..BODIES {
-            for l in 0..MAX_OBSTACLES {
-                let slot = barrier_row(b, l);
-                if layout_last.active[slot] {
-                    add_planar_outer(p, b, sigma_last[slot], &rows_last.gb[slot - NRF]);
-                }
-            }
-        }
     }
 
     /// Factors stage `k` (call for `k = N − 1` down to 0, after [`Kkt::begin`]). `hx`, `hu` are the
-    /// objective Hessian's diagonals; `sigma` the rows' barrier weights at stages `k` and `k − 1`.
+    /// objective Hessian's diagonals; `sigma` the rows' barrier weights.
     #[allow(clippy::too_many_arguments)]
     pub fn factor_stage(
         &mut self,
@@ -240,7 +205,6 @@ impl Kkt {
         hu: &[f64; NU],
         sigma: &[f64; NR],
         rows: &StageRows,
-        prev: Option<(&[f64; NR], &StageRows, &StageLayout)>,
     ) -> Result<(), KktError> {
         let (grad, _) = friction_rows(&self.friction);
         let (st, sc) = (&mut self.stages[k], &mut self.scratch);
@@ -303,22 +267,15 @@ impl Kkt {
             }
             v0 += 3;
         }
-        st.cross = [[[0.0; 4]; 4]; BODIES];
+        st.sigma = *sigma;
         for b in 0..BODIES {
-            for l in 0..MAX_OBSTACLES {
-                let slot = barrier_row(b, l);
-                if layout.active[slot] {
-                    let (ga, gb, sg) = (&rows.ga[slot - NRF], &rows.gb[slot - NRF], sigma[slot]);
-                    add_planar_outer(&mut sc.q, b, sg, ga);
-                    for i in 0..4 {
-                        for j in 0..4 {
-                            st.cross[b][i][j] += sg * ga[i] * gb[j];
-                        }
-                    }
-                }
-                if let Some((sp, rp, lp)) = prev {
-                    if lp.active[slot] {
-                        add_planar_outer(&mut sc.q, b, sp[slot], &rp.gb[slot - NRF]);
+            let w = &mut st.wb[b];
+            *w = [[0.0; 8]; 8];
+            for slot in body_slots(layout, b) {
+                let v = row_vector(rows, slot);
+                for i in 0..8 {
+                    for j in 0..8 {
+                        w[i][j] += sigma[slot] * v[i] * v[j];
                     }
                 }
             }
@@ -334,23 +291,41 @@ impl Kkt {
         mul_tn(NX, NX, NLAM, &st.tx, &sc.w, &mut sc.q, true);
         mul_tn(nv, NX, NLAM, &st.tv, &sc.w, &mut sc.s, false);
         mul_tn(nv, nv, NLAM, &st.tv, &sc.wv, &mut sc.r, true);
-        if k > 0 {
-            for b in 0..BODIES {
-                let idx = planar_indices(b);
-                for i in 0..4 {
-                    for j in 0..4 {
-                        let x = st.cross[b][i][j];
-                        if x == 0.0 {
-                            continue;
+        // Barrier rows in stage variables: Δ = E dx + G (dx, dv) with E selecting the body's planar
+        // coordinates at k and G = [A'; B'] their rows at k + 1; the term is [E; G]ᵀ W [E; G].
+        for b in 0..BODIES {
+            let idx = planar_indices(b);
+            let w = &st.wb[b];
+            for i in 0..4 {
+                for j in 0..4 {
+                    let (waa, wab, wbb) = (w[i][j], w[i][4 + j], w[4 + i][4 + j]);
+                    let (ri, rj) = (idx[i], idx[j]);
+                    for v in 0..nv {
+                        for u in 0..nv {
+                            sc.r[v][u] += st.bp[ri][v] * wbb * st.bp[rj][u];
                         }
-                        // dx_kᵀ X dx_{k+1} with dx_{k+1} = A' dx_k + B' dv + d'.
-                        for c in 0..NX {
-                            let v = x * st.ap[idx[j]][c];
-                            sc.q[idx[i]][c] += v;
-                            sc.q[c][idx[i]] += v;
+                    }
+                    if k == 0 {
+                        continue;
+                    }
+                    sc.q[ri][rj] += waa;
+                    for c in 0..NX {
+                        // EᵀW_ab G + GᵀW_ba E (W symmetric) and GᵀW_bb G on the state block.
+                        let t = wab * st.ap[rj][c];
+                        sc.q[ri][c] += t;
+                        sc.q[c][ri] += t;
+                        let ai = st.ap[ri][c];
+                        if ai != 0.0 {
+                            for (d, apd) in sc.q[c].iter_mut().zip(&st.ap[rj]) {
+                                *d += ai * wbb * apd;
+                            }
                         }
-                        for v in 0..nv {
-                            sc.s[v][idx[i]] += x * st.bp[idx[j]][v];
+                    }
+                    for v in 0..nv {
+                        sc.s[v][ri] += wab * st.bp[rj][v];
+                        let bv = st.bp[ri][v] * wbb;
+                        for (d, apd) in sc.s[v].iter_mut().zip(&st.ap[rj]) {
+                            *d += bv * apd;
                         }
                     }
                 }
@@ -362,9 +337,27 @@ impl Kkt {
         mul_nn(NX, nv, NX, &st.p_next, &st.bp, &mut sc.pb, false);
         mul_tn(nv, nv, NX, &st.bp, &sc.pb, &mut sc.r, true);
         mul_tn(nv, NX, NX, &st.bp, &sc.pa, &mut sc.s, true);
-        st.rchol = sc.r;
-        if !cholesky(nv, &mut st.rchol) {
-            return Err(KktError::Hessian);
+        // Near convergence the barrier weights of active rows reach 1e12 and more; rounding can then cost
+        // the reduced Hessian its definiteness. A growing diagonal shift restores it (an inexact Newton
+        // step, still consistent with the row updates computed from it).
+        let dmax = (0..nv).fold(0.0_f64, |m, i| m.max(sc.r[i][i].abs()));
+        let mut shift = 0.0;
+        loop {
+            st.rchol = sc.r;
+            for i in 0..nv {
+                st.rchol[i][i] += shift;
+            }
+            if cholesky(nv, &mut st.rchol) {
+                break;
+            }
+            shift = if shift == 0.0 {
+                1e-14 * (1.0 + dmax)
+            } else {
+                shift * 100.0
+            };
+            if shift.is_nan() || shift >= 1e-4 * (1.0 + dmax) {
+                return Err(KktError::Hessian);
+            }
         }
         if k == 0 {
             return Ok(());
@@ -389,18 +382,10 @@ impl Kkt {
         Ok(())
     }
 
-    /// The step for one right-hand side, with the multipliers. `hx`/`hu` are not needed: the Hessian is
-    /// in the factors; only the wrench weights are (for the coupling multipliers).
+    /// The step for one right-hand side, with the multipliers.
     pub fn solve(&mut self, rhs: &Rhs, step: &mut Step) {
         let (grad, _) = friction_rows(&self.friction);
-        // Terminal linear term.
         self.p[N] = rhs.gx[N];
-        subtract_rows(
-            &mut self.p[N],
-            &self.stages[N - 1].layout,
-            &rhs.w[N - 1],
-            &rhs.rows[N - 1].gb,
-        );
         for k in (0..N).rev() {
             let st = &self.stages[k];
             let nv = st.layout.nv;
@@ -413,7 +398,7 @@ impl Kkt {
             for j in 0..NLAM {
                 ql[j] = rhs.gu[k][lambda_index(j)];
             }
-            // Row terms −Σ w ∇g.
+            // Friction rows: −Σ w ∇g.
             let mut v0 = 0;
             for foot in 0..FEET {
                 if !st.layout.active[foot * FRICTION_ROWS] {
@@ -427,16 +412,7 @@ impl Kkt {
                 }
                 v0 += 3;
             }
-            subtract_rows(&mut qx, &st.layout, &rhs.w[k], &rhs.rows[k].ga);
-            if k > 0 {
-                subtract_rows(
-                    &mut qx,
-                    &self.stages[k - 1].layout,
-                    &rhs.w[k - 1],
-                    &rhs.rows[k - 1].gb,
-                );
-            }
-            // Wrench elimination offset.
+            // Wrench elimination offset and the reduced dynamics' constant.
             let t = &mut self.t[k];
             for j in 0..NLAM {
                 t[j] = -rhs.coupling[k][j];
@@ -451,8 +427,31 @@ impl Kkt {
             }
             mul_tv(NLAM, NX, &st.tx, &lt, &mut qx, true);
             mul_tv(NLAM, nv, &st.tv, &lt, &mut qv, true);
-            if k > 0 {
-                add_cross_d(&mut qx, &st.cross, d);
+            // Barrier rows: [E; G]ᵀ (W m − Σ w [ga; gb]), m = (0, d' at the body's coordinates).
+            for b in 0..BODIES {
+                let idx = planar_indices(b);
+                let mut y = [0.0; 8];
+                for slot in body_slots(&st.layout, b) {
+                    let v = row_vector(&rhs.rows[k], slot);
+                    for i in 0..8 {
+                        y[i] -= rhs.w[k][slot] * v[i];
+                    }
+                }
+                for i in 0..8 {
+                    for j in 0..4 {
+                        y[i] += st.wb[b][i][4 + j] * d[idx[j]];
+                    }
+                }
+                for i in 0..4 {
+                    qx[idx[i]] += y[i];
+                    let yb = y[4 + i];
+                    for (q, a) in qx.iter_mut().zip(&st.ap[idx[i]]) {
+                        *q += yb * a;
+                    }
+                    for v in 0..nv {
+                        qv[v] += yb * st.bp[idx[i]][v];
+                    }
+                }
             }
             // e = P d' + p; r̂ = q_v + B'ᵀ e; k = −R̂⁻¹ r̂; p_k = q_x + A'ᵀ e + Kᵀ r̂.
             let mut e = self.p[k + 1];
@@ -495,19 +494,24 @@ impl Kkt {
             for j in 0..NLAM {
                 du[lambda_index(j)] = dl[j];
             }
-            // ν_{k+1} = −(P_{k+1} dx_{k+1} + p_{k+1}) − Xᵀ dx_k.
+            // ν_{k+1} = −(P_{k+1} dx_{k+1} + p_{k+1}) + Σ z⁺ gb: the barrier rows' dependence on x_{k+1},
+            // which the stage form moved into stage k, returns to the dynamics multiplier
+            // (z⁺ = w − σ Δ is the row's new dual).
             let mut nu = self.p[k + 1];
             mul_nv(NX, NX, &st.p_next, &step.dx[k + 1], &mut nu, true);
             for e in nu.iter_mut() {
                 *e = -*e;
             }
-            if k > 0 {
-                for b in 0..BODIES {
-                    let idx = planar_indices(b);
+            for b in 0..BODIES {
+                let idx = planar_indices(b);
+                for slot in body_slots(&st.layout, b) {
+                    let v = row_vector(&rhs.rows[k], slot);
+                    let delta: f64 = (0..4)
+                        .map(|i| v[i] * step.dx[k][idx[i]] + v[4 + i] * step.dx[k + 1][idx[i]])
+                        .sum();
+                    let zplus = rhs.w[k][slot] - st.sigma[slot] * delta;
                     for i in 0..4 {
-                        for j in 0..4 {
-                            nu[idx[j]] -= st.cross[b][i][j] * step.dx[k][idx[i]];
-                        }
+                        nu[idx[i]] += zplus * v[4 + i];
                     }
                 }
             }

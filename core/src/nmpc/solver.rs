@@ -393,7 +393,9 @@ impl Nmpc {
                 status = Status::TimeBudget;
                 break;
             }
-            self.newton_step(problem);
+            // Keep the barrier target from outrunning the optimality error: a complementarity far below
+            // the dual residual only makes the barrier weights huge while the multipliers catch up.
+            self.newton_step(problem, 1e-4 * primal.max(dual));
         }
         self.evaluate(problem);
         info.kkt_residual = kkt_res;
@@ -627,13 +629,7 @@ impl Nmpc {
         let hx: [f64; NX] = core::array::from_fn(|i| sc * 2.0 * w.q[i % 12]);
         let hxn: [f64; NX] = core::array::from_fn(|i| hx[i] * w.terminal_factor);
         let hu: [f64; NU] = core::array::from_fn(|i| sc * 2.0 * r[i]);
-        self.kkt.begin(
-            m.friction,
-            &hxn,
-            &self.sigma[N - 1],
-            &self.rows[N - 1],
-            &self.layouts[N - 1],
-        );
+        self.kkt.begin(m.friction, &hxn);
 
         let mut dual = 0.0_f64;
         // Terminal stationarity: g_x,N + ν_N − Σ z gb.
@@ -718,13 +714,8 @@ impl Nmpc {
                 );
                 dual = rx.iter().fold(dual, |a, v| a.max(v.abs()));
             }
-            let prev = if k > 0 {
-                Some((&self.sigma[k - 1], &self.rows[k - 1], &self.layouts[k - 1]))
-            } else {
-                None
-            };
             self.kkt
-                .factor_stage(k, lay, jac, &hx, &hu, &self.sigma[k], &self.rows[k], prev)?;
+                .factor_stage(k, lay, jac, &hx, &hu, &self.sigma[k], &self.rows[k])?;
         }
         // Relaxation stationarity ρ − z − z_r, and the primal residuals.
         let mut primal = 0.0_f64;
@@ -906,7 +897,7 @@ impl Nmpc {
     }
 
     /// One Mehrotra predictor–corrector step with a merit line search.
-    fn newton_step(&mut self, problem: &Problem) {
+    fn newton_step(&mut self, problem: &Problem, target_floor: f64) {
         let (c, n) = self.complementarity();
         let mu = if n > 0 { c / n as f64 } else { 0.0 };
         // Predictor.
@@ -935,7 +926,7 @@ impl Nmpc {
         } else {
             0.0
         };
-        let target = sigma * mu;
+        let target = (sigma * mu).max(target_floor.min(mu));
         self.aff = aff;
         // Corrector.
         self.row_rhs(target, true);
