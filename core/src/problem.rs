@@ -161,6 +161,22 @@ impl Problem {
     }
 }
 
+impl Problem {
+    /// The same task one sample later, as a closed loop sees it: measured state `x0`, references and
+    /// contact stages moved forward one stage (the last reference extrapolated along its last step, the
+    /// last stage repeated).
+    pub fn shifted(&self, x0: &[f64; NX]) -> Problem {
+        let mut next = self.clone();
+        next.x0 = *x0;
+        next.xref.copy_within(1.., 0);
+        for i in 0..NX {
+            next.xref[HORIZON][i] = 2.0 * self.xref[HORIZON][i] - self.xref[HORIZON - 1][i];
+        }
+        next.stages.copy_within(1.., 0);
+        next
+    }
+}
+
 impl Trajectory {
     pub fn validate(&self) -> Result<(), InvalidInput> {
         check_finite("x", self.x.iter().flatten())?;
