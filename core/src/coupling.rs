@@ -31,36 +31,52 @@ fn body_vector<S: Scalar>(r: &M3<S>, omega: V3<S>, alpha: V3<S>, c: V3<S>) -> [V
     [w, wd, wdd]
 }
 
+/// `φⁱ`, `φ̇ⁱ` and `φ̈ⁱ` of robot `i` from its state `xi`, the payload's state `xl` (12 entries each) and the
+/// two bodies' accelerations `(p̈, ω̇)`.
+pub fn robot_derivatives<S: Scalar>(
+    params: &TeamParams,
+    i: usize,
+    xi: &[S],
+    xl: &[S],
+    acc_i: (V3<S>, V3<S>),
+    acc_l: (V3<S>, V3<S>),
+) -> [[S; NPHI_ROBOT]; 3] {
+    let e3 = vec3::lift::<S>([0.0, 0.0, 1.0]);
+    let (xi, xl) = (SrbState::from_slice(xi), SrbState::from_slice(xl));
+    let (r, rl) = (rotation(xi.theta), rotation(xl.theta));
+    let ((a, alpha), (al, alphal)) = (acc_i, acc_l);
+    let s = body_vector(&r, xi.omega, alpha, vec3::lift(params.robot_mount));
+    let sl = body_vector(&rl, xl.omega, alphal, vec3::lift(params.payload_mounts[i]));
+    let z = body_vector(&r, xi.omega, alpha, e3);
+    let zl = body_vector(&rl, xl.omega, alphal, e3);
+    // Order 0, 1, 2 of the CoM motion of robot and payload.
+    let com = [[xi.p, xl.p], [xi.v, xl.v], [a, al]];
+    core::array::from_fn(|order| {
+        let mount = vec3::sub(
+            vec3::add(com[order][0], s[order]),
+            vec3::add(com[order][1], sl[order]),
+        );
+        let axis = vec3::sub(z[order], zl[order]);
+        [mount[0], mount[1], mount[2], axis[0], axis[1]]
+    })
+}
+
 /// `φ`, `φ̇` and `φ̈` of every robot, given the bodies' angular and linear accelerations.
 fn derivatives<S: Scalar>(params: &TeamParams, x: &[S; NX], acc: &[(V3<S>, V3<S>); 3]) -> [[S; NPHI]; 3] {
-    let e3 = vec3::lift::<S>([0.0, 0.0, 1.0]);
-    let xl = SrbState::from_slice(&x[team::state_offset(PAYLOAD)..]);
-    let rl = rotation(xl.theta);
-    let (al, alphal) = acc[PAYLOAD];
-    let zl = body_vector(&rl, xl.omega, alphal, e3);
+    let body = |b: usize| &x[team::state_offset(b)..team::state_offset(b) + 12];
     let mut out = [[S::zero(); NPHI]; 3];
     for i in 0..ROBOTS {
-        let xi = SrbState::from_slice(&x[team::state_offset(i)..]);
-        let r = rotation(xi.theta);
-        let (a, alpha) = acc[i];
-        let s = body_vector(&r, xi.omega, alpha, vec3::lift(params.robot_mount));
-        let sl = body_vector(&rl, xl.omega, alphal, vec3::lift(params.payload_mounts[i]));
-        let z = body_vector(&r, xi.omega, alpha, e3);
-        // Order 0, 1, 2 of the CoM motion of robot and payload.
-        let com = [[xi.p, xl.p], [xi.v, xl.v], [a, al]];
+        let d = robot_derivatives(params, i, body(i), body(PAYLOAD), acc[i], acc[PAYLOAD]);
         for (order, rows) in out.iter_mut().enumerate() {
-            let o = NPHI_ROBOT * i;
-            let mount = vec3::sub(
-                vec3::add(com[order][0], s[order]),
-                vec3::add(com[order][1], sl[order]),
-            );
-            let axis = vec3::sub(z[order], zl[order]);
-            rows[o..o + 3].copy_from_slice(&mount);
-            rows[o + 3] = axis[0];
-            rows[o + 4] = axis[1];
+            rows[NPHI_ROBOT * i..NPHI_ROBOT * (i + 1)].copy_from_slice(&d[order]);
         }
     }
     out
+}
+
+/// The NMPC's coupling rows `φ̈ + k_d φ̇ + k_p φ` of one robot from [`robot_derivatives`].
+pub fn combine<S: Scalar>(gains: &Baumgarte, d: &[[S; NPHI_ROBOT]; 3]) -> [S; NPHI_ROBOT] {
+    core::array::from_fn(|k| d[2][k] + d[1][k].scale(gains.kd) + d[0][k].scale(gains.kp))
 }
 
 /// The position-level constraint `φ(x)`, which the plant must keep at zero.
@@ -89,7 +105,21 @@ pub fn residual<S: Scalar>(
     x: &[S; NX],
     u: &[S; NU],
 ) -> [S; NPHI] {
-    let acc = team::accelerations(params, stance, x, u);
-    let [p, pd, pdd] = derivatives(params, x, &acc);
-    core::array::from_fn(|k| pdd[k] + pd[k].scale(gains.kd) + p[k].scale(gains.kp))
+    residual_from(params, gains, x, &team::accelerations(params, stance, x, u))
+}
+
+/// The coupling rows from the bodies' accelerations (when they are at hand already).
+pub fn residual_from<S: Scalar>(
+    params: &TeamParams,
+    gains: &Baumgarte,
+    x: &[S; NX],
+    acc: &[(V3<S>, V3<S>); 3],
+) -> [S; NPHI] {
+    let body = |b: usize| &x[team::state_offset(b)..team::state_offset(b) + 12];
+    let mut out = [S::zero(); NPHI];
+    for i in 0..ROBOTS {
+        let d = robot_derivatives(params, i, body(i), body(PAYLOAD), acc[i], acc[PAYLOAD]);
+        out[NPHI_ROBOT * i..NPHI_ROBOT * (i + 1)].copy_from_slice(&combine(gains, &d));
+    }
+    out
 }

@@ -61,6 +61,51 @@ pub fn mul_tn<const CA: usize, const CB: usize, const CC: usize>(
     }
 }
 
+/// `c[i][j] += Σ_l a[l][i] b[l][j]` for `j ≥ i` only (`i, j < n`, `l < k`): the upper triangle of a
+/// product known to be symmetric, at half the cost. Mirror it with [`mirror_upper`].
+pub fn mul_tn_upper<const CA: usize, const CB: usize, const CC: usize>(
+    n: usize,
+    k: usize,
+    a: &[[f64; CA]],
+    b: &[[f64; CB]],
+    c: &mut [[f64; CC]],
+) {
+    for l in 0..k {
+        let bl = &b[l][..n];
+        for i in 0..n {
+            let ali = a[l][i];
+            if ali != 0.0 {
+                for (cij, blj) in c[i][i..n].iter_mut().zip(&bl[i..]) {
+                    *cij += ali * blj;
+                }
+            }
+        }
+    }
+}
+
+/// `out[..n][..m] = a[..m][..n]ᵀ`.
+pub fn transpose_into<const CA: usize, const CO: usize>(
+    m: usize,
+    n: usize,
+    a: &[[f64; CA]],
+    out: &mut [[f64; CO]],
+) {
+    for i in 0..m {
+        for j in 0..n {
+            out[j][i] = a[i][j];
+        }
+    }
+}
+
+/// Copies the upper triangle of the leading `n × n` block onto the lower one.
+pub fn mirror_upper<const C: usize>(n: usize, c: &mut [[f64; C]]) {
+    for i in 0..n {
+        for j in 0..i {
+            c[i][j] = c[j][i];
+        }
+    }
+}
+
 /// `y[..m] (+)= a[..m][..n] · x[..n]`.
 pub fn mul_nv<const CA: usize>(m: usize, n: usize, a: &[[f64; CA]], x: &[f64], y: &mut [f64], acc: bool) {
     for i in 0..m {

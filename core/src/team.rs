@@ -80,6 +80,49 @@ fn lambda_parts<S: Scalar>(u: &[S; NU], robot: usize) -> (V3<S>, V3<S>) {
     ([u[o], u[o + 1], u[o + 2]], [u[o + 3], u[o + 4], S::zero()])
 }
 
+/// Accelerations `(p̈, ω̇)` of robot `i` from its own state `xi` (12 entries) and the input: its stance
+/// GRFs and its interaction wrench.
+pub fn robot_accelerations<S: Scalar>(
+    params: &TeamParams,
+    stance: &Stance,
+    i: usize,
+    xi: &[S],
+    u: &[S; NU],
+) -> (V3<S>, V3<S>) {
+    let xi = SrbState::from_slice(xi);
+    let r = rotation(xi.theta);
+    let (lf, lt) = lambda_parts(u, i);
+    let s = vec3::mul(&r, vec3::lift(params.robot_mount));
+    let mut f = lf;
+    let mut tau = vec3::add(vec3::cross(s, lf), lt);
+    for leg in 0..LEGS {
+        if stance.contact[i][leg] {
+            let o = grf_offset(i, leg);
+            let g = [u[o], u[o + 1], u[o + 2]];
+            let arm = vec3::sub(vec3::lift(stance.feet[i][leg]), xi.p);
+            f = vec3::add(f, g);
+            tau = vec3::add(tau, vec3::cross(arm, g));
+        }
+    }
+    srb::accelerations(&params.robot, params.gravity, &r, xi.omega, f, tau)
+}
+
+/// Accelerations `(p̈, ω̇)` of the payload from its own state `xl` (12 entries) and the reactions of both
+/// interaction wrenches (Newton's third law).
+pub fn payload_accelerations<S: Scalar>(params: &TeamParams, xl: &[S], u: &[S; NU]) -> (V3<S>, V3<S>) {
+    let xl = SrbState::from_slice(xl);
+    let rl = rotation(xl.theta);
+    let mut fl = lift0::<S>();
+    let mut taul = lift0::<S>();
+    for i in 0..ROBOTS {
+        let (lf, lt) = lambda_parts(u, i);
+        let sl = vec3::mul(&rl, vec3::lift(params.payload_mounts[i]));
+        fl = vec3::sub(fl, lf);
+        taul = vec3::sub(taul, vec3::add(vec3::cross(sl, lf), lt));
+    }
+    srb::accelerations(&params.payload, params.gravity, &rl, xl.omega, fl, taul)
+}
+
 /// Accelerations `(p̈, ω̇)` of all three bodies at state `x` under input `u`.
 pub fn accelerations<S: Scalar>(
     params: &TeamParams,
@@ -87,36 +130,23 @@ pub fn accelerations<S: Scalar>(
     x: &[S; NX],
     u: &[S; NU],
 ) -> [(V3<S>, V3<S>); 3] {
-    let zero = (lift0(), lift0());
-    let mut out = [zero; 3];
-    // Payload wrench accumulates the reactions of both robots.
-    let xl = SrbState::from_slice(&x[state_offset(PAYLOAD)..]);
-    let rl = rotation(xl.theta);
-    let mut fl = lift0::<S>();
-    let mut taul = lift0::<S>();
-    for (i, acc) in out.iter_mut().take(ROBOTS).enumerate() {
-        let xi = SrbState::from_slice(&x[state_offset(i)..]);
-        let r = rotation(xi.theta);
-        let (lf, lt) = lambda_parts(u, i);
-        let s = vec3::mul(&r, vec3::lift(params.robot_mount));
-        let mut f = lf;
-        let mut tau = vec3::add(vec3::cross(s, lf), lt);
-        for leg in 0..LEGS {
-            if stance.contact[i][leg] {
-                let o = grf_offset(i, leg);
-                let g = [u[o], u[o + 1], u[o + 2]];
-                let arm = vec3::sub(vec3::lift(stance.feet[i][leg]), xi.p);
-                f = vec3::add(f, g);
-                tau = vec3::add(tau, vec3::cross(arm, g));
-            }
-        }
-        *acc = srb::accelerations(&params.robot, params.gravity, &r, xi.omega, f, tau);
-        let sl = vec3::mul(&rl, vec3::lift(params.payload_mounts[i]));
-        fl = vec3::sub(fl, lf);
-        taul = vec3::sub(taul, vec3::add(vec3::cross(sl, lf), lt));
+    let body = |b: usize| &x[state_offset(b)..state_offset(b) + NX_SRB];
+    [
+        robot_accelerations(params, stance, 0, body(0), u),
+        robot_accelerations(params, stance, 1, body(1), u),
+        payload_accelerations(params, body(PAYLOAD), u),
+    ]
+}
+
+/// `ẋ` of the team from the bodies' accelerations.
+pub fn derivative_from<S: Scalar>(x: &[S; NX], acc: &[(V3<S>, V3<S>); 3]) -> [S; NX] {
+    let mut xdot = [S::zero(); NX];
+    for (b, (a, alpha)) in acc.iter().enumerate() {
+        let o = state_offset(b);
+        let xb = SrbState::from_slice(&x[o..]);
+        srb::state_derivative(&xb, *a, *alpha, &mut xdot[o..o + NX_SRB]);
     }
-    out[PAYLOAD] = srb::accelerations(&params.payload, params.gravity, &rl, xl.omega, fl, taul);
-    out
+    xdot
 }
 
 fn lift0<S: Scalar>() -> V3<S> {
@@ -125,14 +155,7 @@ fn lift0<S: Scalar>() -> V3<S> {
 
 /// Continuous dynamics `ẋ = f(x, u)` of the team.
 pub fn continuous<S: Scalar>(params: &TeamParams, stance: &Stance, x: &[S; NX], u: &[S; NU]) -> [S; NX] {
-    let acc = accelerations(params, stance, x, u);
-    let mut xdot = [S::zero(); NX];
-    for (b, (a, alpha)) in acc.iter().enumerate() {
-        let o = state_offset(b);
-        let xb = SrbState::from_slice(&x[o..]);
-        srb::state_derivative(&xb, *a, *alpha, &mut xdot[o..o + NX_SRB]);
-    }
-    xdot
+    derivative_from(x, &accelerations(params, stance, x, u))
 }
 
 /// `x + h·k`, elementwise.

@@ -9,7 +9,7 @@ use tandem_core::nmpc::{IterationLog, Nmpc, Options};
 use tandem_sim::evaluate::EvalReport;
 use tandem_sim::instance::load_problem;
 use tandem_sim::solution::ResultFile;
-use tandem_sim::solve::{result_file, solve_repeated, StartFrom};
+use tandem_sim::solve::{closed_loop, result_file, solve_repeated, StartFrom};
 
 #[derive(Parser)]
 #[command(
@@ -60,6 +60,10 @@ enum Command {
         /// Print the KKT measures of every iteration.
         #[arg(long)]
         trace: bool,
+        /// After the solve, run this many closed-loop cycles on the model itself (shift, warm-start,
+        /// solve) and report their iterations and times.
+        #[arg(long, value_name = "CYCLES")]
+        closed_loop: Option<usize>,
     },
 }
 
@@ -102,6 +106,7 @@ fn run(cli: Cli) -> Result<()> {
             tol,
             json,
             trace,
+            closed_loop: cycles,
         } => {
             let problem = load_problem(&instance)?;
             let from = match warm {
@@ -147,6 +152,22 @@ fn run(cli: Cli) -> Result<()> {
             );
             if let Some(out) = json {
                 write_json(&out, &result_file(&info, &traj, timing))?;
+            }
+            if let Some(n) = cycles {
+                let run = closed_loop(&problem, &mut solver, n);
+                let mut ms: Vec<f64> = run.iter().map(|c| c.ms).collect();
+                let iters: Vec<usize> = run.iter().map(|c| c.info.iterations).collect();
+                let st = tandem_sim::solve::stats(&mut ms);
+                println!(
+                    "closed loop, {} warm cycles: iterations {:?}\n  solve ms: median {:.4}  mean {:.4}  p99 {:.4}  max {:.4}",
+                    n, iters, st.median, st.mean, st.p99, st.max
+                );
+                for c in run
+                    .iter()
+                    .filter(|c| c.info.status != tandem_core::nmpc::Status::Converged)
+                {
+                    println!("  cycle status {}", c.info.status.as_str());
+                }
             }
             if let tandem_core::nmpc::Status::InvalidInput(e) = info.status {
                 anyhow::bail!("invalid input: {e}");

@@ -73,3 +73,28 @@ pub fn result_file(info: &SolveInfo, traj: &Trajectory, timing: SolveMs) -> Resu
     r.solve_ms = Some(timing);
     r
 }
+
+/// One cycle of [`closed_loop`].
+pub struct Cycle {
+    pub info: SolveInfo,
+    pub ms: f64,
+}
+
+/// Closed loop on the model itself: solve `problem` cold, then `cycles` times move one sample on
+/// (`Problem::shifted` with the plan's `x₁` as the new measurement) and solve warm-started from the shifted
+/// plan, as the controller does at 60 Hz. Returns every warm cycle.
+pub fn closed_loop(problem: &Problem, solver: &mut Nmpc, cycles: usize) -> Vec<Cycle> {
+    let mut current = problem.clone();
+    solver.solve(&current, Start::Cold);
+    let mut out = Vec::with_capacity(cycles);
+    for _ in 0..cycles {
+        current = current.shifted(&solver.trajectory().x[1]);
+        let t0 = Instant::now();
+        let info = solver.solve(&current, Start::Shifted);
+        out.push(Cycle {
+            info,
+            ms: t0.elapsed().as_secs_f64() * 1e3,
+        });
+    }
+    out
+}

@@ -19,8 +19,8 @@ use crate::barrier::BODIES;
 use crate::coupling::NPHI;
 use crate::friction::FrictionParams;
 use crate::linalg::{
-    cholesky, cholesky_solve, cholesky_solve_cols, lu, lu_solve, lu_solve_cols, lu_solve_t, mul_nn, mul_nv,
-    mul_tn, mul_tv,
+    cholesky, cholesky_solve, cholesky_solve_cols, lu, lu_solve, lu_solve_cols, lu_solve_t, mirror_upper,
+    mul_nn, mul_nv, mul_tn, mul_tn_upper, mul_tv, transpose_into,
 };
 use crate::problem::{HORIZON, MAX_OBSTACLES};
 use crate::team::{NU, NX};
@@ -86,6 +86,10 @@ struct Scratch {
     pb: [[f64; NF]; NX],
     w: [[f64; NX]; NLAM],
     wv: [[f64; NF]; NLAM],
+    ya: [[f64; NX]; 4],
+    yb: [[f64; NF]; 4],
+    t36: [[f64; NX]; NX],
+    tnv: [[f64; NX]; NF],
 }
 
 /// Why a factorization failed.
@@ -173,6 +177,10 @@ impl Kkt {
                 pb: [[0.0; NF]; NX],
                 w: [[0.0; NX]; NLAM],
                 wv: [[0.0; NF]; NLAM],
+                ya: [[0.0; NX]; 4],
+                yb: [[0.0; NF]; 4],
+                t36: [[0.0; NX]; NX],
+                tnv: [[0.0; NX]; NF],
             },
             p: [[0.0; NX]; N + 1],
             kff: [[0.0; NF]; N],
@@ -207,7 +215,8 @@ impl Kkt {
         rows: &StageRows,
     ) -> Result<(), KktError> {
         let (grad, _) = friction_rows(&self.friction);
-        let (st, sc) = (&mut self.stages[k], &mut self.scratch);
+        let (head, tail) = self.stages.split_at_mut(k);
+        let (st, sc) = (&mut tail[0], &mut self.scratch);
         st.layout = *layout;
         let nv = layout.nv;
 
@@ -292,49 +301,73 @@ impl Kkt {
         mul_tn(nv, NX, NLAM, &st.tv, &sc.w, &mut sc.s, false);
         mul_tn(nv, nv, NLAM, &st.tv, &sc.wv, &mut sc.r, true);
         // Barrier rows in stage variables: Δ = E dx + G (dx, dv) with E selecting the body's planar
-        // coordinates at k and G = [A'; B'] their rows at k + 1; the term is [E; G]ᵀ W [E; G].
+        // coordinates at k and G = [A'; B'] their rows at k + 1; the term is [E; G]ᵀ W [E; G], formed
+        // through Y = W_bb G so that each body costs one 4-row product.
         for b in 0..BODIES {
             let idx = planar_indices(b);
             let w = &st.wb[b];
+            let (ya, yb) = (&mut sc.ya, &mut sc.yb);
             for i in 0..4 {
+                ya[i] = [0.0; NX];
+                yb[i] = [0.0; NF];
                 for j in 0..4 {
-                    let (waa, wab, wbb) = (w[i][j], w[i][4 + j], w[4 + i][4 + j]);
-                    let (ri, rj) = (idx[i], idx[j]);
-                    for v in 0..nv {
-                        for u in 0..nv {
-                            sc.r[v][u] += st.bp[ri][v] * wbb * st.bp[rj][u];
+                    let wbb = w[4 + i][4 + j];
+                    for (y, a) in ya[i].iter_mut().zip(&st.ap[idx[j]]) {
+                        *y += wbb * a;
+                    }
+                    for (y, bv) in yb[i][..nv].iter_mut().zip(&st.bp[idx[j]][..nv]) {
+                        *y += wbb * bv;
+                    }
+                }
+            }
+            for i in 0..4 {
+                let ri = idx[i];
+                for v in 0..nv {
+                    let g = st.bp[ri][v];
+                    for u in 0..nv {
+                        sc.r[v][u] += g * yb[i][u];
+                    }
+                }
+                if k == 0 {
+                    continue;
+                }
+                for c in 0..NX {
+                    let g = st.ap[ri][c];
+                    if g != 0.0 {
+                        for (q, y) in sc.q[c].iter_mut().zip(&ya[i]) {
+                            *q += g * y;
                         }
                     }
-                    if k == 0 {
-                        continue;
+                }
+                for v in 0..nv {
+                    let g = st.bp[ri][v];
+                    for (sv, y) in sc.s[v].iter_mut().zip(&ya[i]) {
+                        *sv += g * y;
                     }
-                    sc.q[ri][rj] += waa;
+                }
+                // E terms: W_aa on the planar block, W_ab G and its transpose.
+                for j in 0..4 {
+                    sc.q[ri][idx[j]] += w[i][j];
+                    let wab = w[i][4 + j];
                     for c in 0..NX {
-                        // EᵀW_ab G + GᵀW_ba E (W symmetric) and GᵀW_bb G on the state block.
-                        let t = wab * st.ap[rj][c];
+                        let t = wab * st.ap[idx[j]][c];
                         sc.q[ri][c] += t;
                         sc.q[c][ri] += t;
-                        let ai = st.ap[ri][c];
-                        if ai != 0.0 {
-                            for (d, apd) in sc.q[c].iter_mut().zip(&st.ap[rj]) {
-                                *d += ai * wbb * apd;
-                            }
-                        }
                     }
                     for v in 0..nv {
-                        sc.s[v][ri] += wab * st.bp[rj][v];
-                        let bv = st.bp[ri][v] * wbb;
-                        for (d, apd) in sc.s[v].iter_mut().zip(&st.ap[rj]) {
-                            *d += bv * apd;
-                        }
+                        sc.s[v][ri] += wab * st.bp[idx[j]][v];
                     }
                 }
             }
         }
 
-        // Riccati step.
-        mul_nn(NX, NX, NX, &st.p_next, &st.ap, &mut sc.pa, false);
-        mul_nn(NX, nv, NX, &st.p_next, &st.bp, &mut sc.pb, false);
+        // Riccati step. P A' and P B' are formed as (A'ᵀP)ᵀ and (B'ᵀP)ᵀ (P is symmetric): the products then
+        // skip the zero entries of A' and B' — half of A' (position and attitude rows are sparse) and the
+        // position and attitude rows of B' (forward Euler: the input moves only velocities).
+        mul_tn(NX, NX, NX, &st.ap, &st.p_next, &mut sc.t36, false);
+        transpose_into(NX, NX, &sc.t36, &mut sc.pa);
+        mul_tn(nv, NX, NX, &st.bp, &st.p_next, &mut sc.tnv, false);
+        transpose_into(nv, NX, &sc.tnv, &mut sc.pb);
         mul_tn(nv, nv, NX, &st.bp, &sc.pb, &mut sc.r, true);
         mul_tn(nv, NX, NX, &st.bp, &sc.pa, &mut sc.s, true);
         // Near convergence the barrier weights of active rows reach 1e12 and more; rounding can then cost
@@ -371,14 +404,17 @@ impl Kkt {
                 *e = -*e;
             }
         }
-        mul_tn(NX, NX, NX, &st.ap, &sc.pa, &mut sc.q, true);
-        mul_tn(NX, NX, nv, &sc.s, &st.k, &mut sc.q, true);
-        let prev_p = &mut self.stages[k - 1].p_next;
+        // P_k = Q + A'ᵀ P A' + Ŝᵀ K, symmetric: only its upper triangle is formed (Q is symmetric by
+        // construction, so its upper triangle is the average of its two halves).
+        let prev_p = &mut head[k - 1].p_next;
         for i in 0..NX {
-            for j in 0..NX {
+            for j in i..NX {
                 prev_p[i][j] = 0.5 * (sc.q[i][j] + sc.q[j][i]);
             }
         }
+        mul_tn_upper(NX, NX, &st.ap, &sc.pa, prev_p);
+        mul_tn_upper(NX, nv, &sc.s, &st.k, prev_p);
+        mirror_upper(NX, prev_p);
         Ok(())
     }
 

@@ -353,7 +353,11 @@ impl Nmpc {
         };
         self.prev_contact = core::array::from_fn(|k| problem.stages[k].contact);
         self.has_solution = true;
+        let previous_scale = self.obj_scale;
         self.scale_objective(problem);
+        if !cold {
+            self.rescale_duals(self.obj_scale / previous_scale);
+        }
         self.init_rows(problem, cold);
         self.merit_nu = 0.0;
 
@@ -489,10 +493,15 @@ impl Nmpc {
     /// distance from the boundary; a warm start keeps stored duals where they are meaningful and moves
     /// slacks that the new problem pushed to the boundary back inside.
     fn init_rows(&mut self, problem: &Problem, cold: bool) {
+        /// Cold start: complementarity and the smallest slack (scaled units).
         const MU0: f64 = 1e-1;
         const S_MIN: f64 = 1e-2;
-        const R_MIN: f64 = 1e-4;
+        /// Warm start: every pair keeps at least this complementarity, so the stored point, nearly optimal
+        /// for the previous problem, stays interior for the new one without being thrown back to the
+        /// centre.
+        const MU_WARM: f64 = 1e-6;
         self.evaluate_into(problem, false);
+        let rho = self.penalty;
         for k in 0..N {
             for slot in 0..NR {
                 let (g, active) = (self.rows[k].g[slot], self.layouts[k].active[slot]);
@@ -506,32 +515,47 @@ impl Nmpc {
                     }
                     continue;
                 }
+                let fresh = cold || it.z[k][slot] <= 0.0 || (slot >= NRF && it.zr[k][slot - NRF] <= 0.0);
                 if slot < NRF {
-                    it.s[k][slot] = g.max(S_MIN);
-                    if cold || it.z[k][slot] <= 0.0 {
+                    if fresh {
+                        it.s[k][slot] = g.max(S_MIN);
                         it.z[k][slot] = MU0 / it.s[k][slot];
-                    }
-                } else {
-                    // Relaxed row: a row the start satisfies gets a tiny relaxation whose dual takes the
-                    // whole penalty (ρ − z − z_r = 0 holds from the start); a violated row is relaxed by
-                    // what it lacks.
-                    let j = slot - NRF;
-                    let rho = self.penalty;
-                    if cold || it.z[k][slot] <= 0.0 || it.zr[k][j] <= 0.0 {
-                        let r = (S_MIN - g).max(0.0);
-                        let s = (g + r).max(S_MIN);
-                        let z = (MU0 / s).min(0.5 * rho);
-                        let zr = rho - z;
-                        it.s[k][slot] = s;
-                        it.z[k][slot] = z;
-                        it.zr[k][j] = zr;
-                        it.r[k][j] = r.max(MU0 / zr);
                     } else {
-                        it.r[k][j] = it.r[k][j].max(MU0 * R_MIN / it.zr[k][j]).max(S_MIN - g);
-                        it.s[k][slot] = (g + it.r[k][j]).max(S_MIN);
+                        it.s[k][slot] = g.max(0.0);
+                        lift_pair(&mut it.s[k][slot], &mut it.z[k][slot], MU_WARM);
                     }
+                    continue;
+                }
+                // Relaxed row. Fresh: a row the start satisfies gets a tiny relaxation whose dual takes
+                // the whole penalty (ρ − z − z_r = 0 holds from the start); a violated row is relaxed by
+                // what it lacks.
+                let j = slot - NRF;
+                if fresh {
+                    let r = (S_MIN - g).max(0.0);
+                    let s = (g + r).max(S_MIN);
+                    let z = (MU0 / s).min(0.5 * rho);
+                    let zr = rho - z;
+                    it.s[k][slot] = s;
+                    it.z[k][slot] = z;
+                    it.zr[k][j] = zr;
+                    it.r[k][j] = r.max(MU0 / zr);
+                } else {
+                    lift_pair(&mut it.r[k][j], &mut it.zr[k][j], MU_WARM);
+                    it.s[k][slot] = (g + it.r[k][j]).max(0.0);
+                    lift_pair(&mut it.s[k][slot], &mut it.z[k][slot], MU_WARM);
                 }
             }
+        }
+    }
+
+    /// Stored multipliers are in the previous solve's scaled units; the new objective scale multiplies them.
+    fn rescale_duals(&mut self, ratio: f64) {
+        let it = &mut self.it;
+        for v in it.z.iter_mut().flatten().chain(it.zr.iter_mut().flatten()) {
+            *v *= ratio;
+        }
+        for v in it.nu.iter_mut().flatten().chain(it.mu.iter_mut().flatten()) {
+            *v *= ratio;
         }
     }
 
@@ -1088,6 +1112,18 @@ impl Nmpc {
     fn max_violation(&self, problem: &Problem) -> f64 {
         let e = crate::eval::evaluate(problem, &self.trajectory());
         e.violations.max()
+    }
+}
+
+/// Raises the smaller of a slack and its dual until their product is at least `mu` (warm starts: a pair
+/// stored at the boundary would stall the first step).
+fn lift_pair(s: &mut f64, z: &mut f64, mu: f64) {
+    if *s * *z < mu {
+        if *s >= *z {
+            *z = mu / *s;
+        } else {
+            *s = mu / *z;
+        }
     }
 }
 

@@ -2,12 +2,18 @@
 
 use super::layout::{barrier_row, StageLayout, FEET, FRICTION_ROWS, NR, NRF};
 use crate::barrier::{CbfParams, BODIES};
+use crate::coupling::NPHI_ROBOT;
 use crate::coupling::{self, NPHI};
 use crate::dual::{jacobian, Dual};
 use crate::friction::FrictionParams;
 use crate::problem::{ModelParams, Problem};
+use crate::rotation::rotation;
 use crate::scalar::Scalar;
-use crate::team::{self, grf_offset, state_offset, Stance, LEGS, NU, NX};
+use crate::srb::{self, SrbParams, SrbState, NX_SRB};
+use crate::team::{
+    self, grf_offset, state_offset, Integrator, Stance, LEGS, NLAMBDA, NU, NU_ROBOT, NX, PAYLOAD, ROBOTS,
+};
+use crate::vec3::{self, M3, V3};
 
 /// Inputs to the dual-number pass: `(x, u)`.
 const NZ: usize = NX + NU;
@@ -22,10 +28,20 @@ pub(crate) fn barrier_scale(ts: f64) -> f64 {
     1.0 / ts
 }
 
-/// Discrete dynamics and coupling rows as one function, for the values and the Jacobian.
+/// Discrete dynamics and coupling rows as one function, for the values and the Jacobian. Under forward
+/// Euler the accelerations are computed once for both.
 fn stage_functions<S: Scalar>(m: &ModelParams, stance: &Stance, x: &[S; NX], u: &[S; NU]) -> [S; NOUT] {
-    let f = team::discrete(&m.team, stance, x, u);
-    let c = coupling::residual(&m.team, &m.baumgarte, stance, x, u);
+    let (f, c) = if m.team.integrator == Integrator::Euler {
+        let acc = team::accelerations(&m.team, stance, x, u);
+        let xdot = team::derivative_from(x, &acc);
+        let f: [S; NX] = core::array::from_fn(|i| x[i] + xdot[i].scale(m.team.ts));
+        (f, coupling::residual_from(&m.team, &m.baumgarte, x, &acc))
+    } else {
+        (
+            team::discrete(&m.team, stance, x, u),
+            coupling::residual(&m.team, &m.baumgarte, stance, x, u),
+        )
+    };
     core::array::from_fn(|i| if i < NX { f[i] } else { c[i - NX] })
 }
 
@@ -69,8 +85,26 @@ pub fn values(m: &ModelParams, stance: &Stance, x: &[f64; NX], u: &[f64; NU]) ->
     }
 }
 
-/// Values and Jacobians through dual numbers, written into `out` (a large block: kept by the caller).
+/// Values and Jacobians of a stage, written into `out`. Forward Euler takes the structured path
+/// ([`jacobians_euler`]); other integrators the general dual-number one ([`jacobians_dual`]).
 pub fn jacobians(
+    m: &ModelParams,
+    stance: &Stance,
+    x: &[f64; NX],
+    u: &[f64; NU],
+    scratch: &mut [[f64; NZ]; NOUT],
+    out: &mut StageJacobians,
+) {
+    if m.team.integrator == Integrator::Euler {
+        jacobians_euler(m, stance, x, u, out);
+    } else {
+        jacobians_dual(m, stance, x, u, scratch, out);
+    }
+}
+
+/// Values and Jacobians through dual numbers over all of `(x, u)`, written into `out` (a large block: kept
+/// by the caller).
+pub fn jacobians_dual(
     m: &ModelParams,
     stance: &Stance,
     x: &[f64; NX],
@@ -97,6 +131,172 @@ pub fn jacobians(
         out.values.c[i] = vals[NX + i];
         out.cx[i].copy_from_slice(&scratch[NX + i][..NX]);
         out.cu[i].copy_from_slice(&scratch[NX + i][NX..]);
+    }
+}
+
+/// One body's 12 states as dual numbers: seeded (`var`) or constant.
+fn body_duals(x: &[f64; NX], b: usize, seeded: bool) -> [Dual<NX_SRB>; NX_SRB] {
+    let o = state_offset(b);
+    core::array::from_fn(|k| {
+        if seeded {
+            Dual::var(x[o + k], k)
+        } else {
+            Dual::c(x[o + k])
+        }
+    })
+}
+
+fn lift_acc(acc: (V3<f64>, V3<f64>)) -> (V3<Dual<NX_SRB>>, V3<Dual<NX_SRB>>) {
+    (vec3::lift(acc.0), vec3::lift(acc.1))
+}
+
+/// Forward-Euler values and Jacobians by the problem's structure: each body's dynamics depends on its own
+/// state only, so `∂F/∂x` is block diagonal and comes from three 12-direction dual passes (one per body,
+/// the other bodies' accelerations held as constants); the dynamics and coupling rows are affine in the
+/// input, so `∂/∂u` is written out from the accelerations' linear maps ([`input_jacobians`]).
+pub fn jacobians_euler(
+    m: &ModelParams,
+    stance: &Stance,
+    x: &[f64; NX],
+    u: &[f64; NU],
+    out: &mut StageJacobians,
+) {
+    let p = &m.team;
+    let ts = p.ts;
+    let acc = team::accelerations(p, stance, x, u);
+    let xdot = team::derivative_from(x, &acc);
+    out.values.f = core::array::from_fn(|i| x[i] + ts * xdot[i]);
+    out.values.c = coupling::residual_from(p, &m.baumgarte, x, &acc);
+    out.a = [[0.0; NX]; NX];
+    out.cx = [[0.0; NX]; NPHI];
+    let ud: [Dual<NX_SRB>; NU] = core::array::from_fn(|k| Dual::c(u[k]));
+    for b in 0..BODIES {
+        let xb = body_duals(x, b, true);
+        let acc_b = if b == PAYLOAD {
+            team::payload_accelerations(p, &xb, &ud)
+        } else {
+            team::robot_accelerations(p, stance, b, &xb, &ud)
+        };
+        let mut d = [Dual::c(0.0); NX_SRB];
+        srb::state_derivative(&SrbState::from_slice(&xb), acc_b.0, acc_b.1, &mut d);
+        let o = state_offset(b);
+        for r in 0..NX_SRB {
+            for k in 0..NX_SRB {
+                out.a[o + r][o + k] = if r == k { 1.0 } else { 0.0 } + ts * d[r].d[k];
+            }
+        }
+        // Coupling rows touched by this body's state: its own (robot) or both robots' (payload).
+        for i in 0..ROBOTS {
+            if b != i && b != PAYLOAD {
+                continue;
+            }
+            let (xi, acc_i) = if b == i {
+                (xb, acc_b)
+            } else {
+                (body_duals(x, i, false), lift_acc(acc[i]))
+            };
+            let (xl, acc_l) = if b == PAYLOAD {
+                (xb, acc_b)
+            } else {
+                (body_duals(x, PAYLOAD, false), lift_acc(acc[PAYLOAD]))
+            };
+            let rows = coupling::combine(
+                &m.baumgarte,
+                &coupling::robot_derivatives(p, i, &xi, &xl, acc_i, acc_l),
+            );
+            for (r, row) in rows.iter().enumerate() {
+                for k in 0..NX_SRB {
+                    out.cx[NPHI_ROBOT * i + r][o + k] = row.d[k];
+                }
+            }
+        }
+    }
+    input_jacobians(m, stance, x, out);
+}
+
+fn mat_mul(a: &M3<f64>, b: &M3<f64>) -> M3<f64> {
+    core::array::from_fn(|i| {
+        core::array::from_fn(|j| a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j])
+    })
+}
+
+/// `R I_B⁻¹ Rᵀ`: the world-frame inverse inertia.
+fn inverse_world_inertia(params: &SrbParams, r: &M3<f64>) -> M3<f64> {
+    let rt: M3<f64> = core::array::from_fn(|i| core::array::from_fn(|j| r[j][i]));
+    mat_mul(&mat_mul(r, &params.inertia_body_inv), &rt)
+}
+
+/// `∂F/∂u` and `∂(coupling)/∂u` under forward Euler. Per body the input acts through `p̈ = f/m` and
+/// `ω̇ = I_w⁻¹ τ` with `τ` linear in the input: `[r_leg − p]×` for a GRF, `[s]×` for a mount force,
+/// the unit axes for the mount torques (negated for the payload's reactions). The coupling rows see the
+/// input through `a + α × s` (mount points) and `α × z` (axes).
+pub fn input_jacobians(m: &ModelParams, stance: &Stance, x: &[f64; NX], out: &mut StageJacobians) {
+    let p = &m.team;
+    let ts = p.ts;
+    let e3 = [0.0, 0.0, 1.0];
+    let states: [SrbState<f64>; BODIES] =
+        core::array::from_fn(|b| SrbState::from_slice(&x[state_offset(b)..]));
+    let rots: [M3<f64>; BODIES] = core::array::from_fn(|b| rotation(states[b].theta));
+    let iw: [M3<f64>; BODIES] = core::array::from_fn(|b| {
+        inverse_world_inertia(if b == PAYLOAD { &p.payload } else { &p.robot }, &rots[b])
+    });
+    let z: [V3<f64>; BODIES] = core::array::from_fn(|b| vec3::mul(&rots[b], e3));
+    let s: [V3<f64>; ROBOTS] = core::array::from_fn(|i| vec3::mul(&rots[i], p.robot_mount));
+    let sl: [V3<f64>; ROBOTS] = core::array::from_fn(|i| vec3::mul(&rots[PAYLOAD], p.payload_mounts[i]));
+    let masses = [p.robot.mass, p.robot.mass, p.payload.mass];
+    out.b = [[0.0; NU]; NX];
+    out.cu = [[0.0; NU]; NPHI];
+    // Column j of the input moves body b by (force on b, torque on b).
+    for j in 0..NU {
+        let i = j / NU_ROBOT;
+        let within = j % NU_ROBOT;
+        let c = within % 3;
+        let unit = |k: usize| -> V3<f64> { core::array::from_fn(|t| if t == k { 1.0 } else { 0.0 }) };
+        let mut wrench = [([0.0; 3], [0.0; 3]); BODIES];
+        if within < NU_ROBOT - NLAMBDA {
+            let leg = within / 3;
+            if !stance.contact[i][leg] {
+                continue;
+            }
+            let arm = vec3::sub(stance.feet[i][leg], states[i].p);
+            wrench[i] = (unit(c), vec3::cross(arm, unit(c)));
+        } else if within < NU_ROBOT - 2 {
+            let f = unit(within - (NU_ROBOT - NLAMBDA));
+            wrench[i] = (f, vec3::cross(s[i], f));
+            wrench[PAYLOAD] = (vec3::neg(f), vec3::neg(vec3::cross(sl[i], f)));
+        } else {
+            let t = unit(within - (NU_ROBOT - 2));
+            wrench[i] = ([0.0; 3], t);
+            wrench[PAYLOAD] = ([0.0; 3], vec3::neg(t));
+        }
+        let dacc: [(V3<f64>, V3<f64>); BODIES] = core::array::from_fn(|b| {
+            (
+                vec3::scale(wrench[b].0, 1.0 / masses[b]),
+                vec3::mul(&iw[b], wrench[b].1),
+            )
+        });
+        for b in 0..BODIES {
+            let o = state_offset(b);
+            for k in 0..3 {
+                out.b[o + 6 + k][j] = ts * dacc[b].0[k];
+                out.b[o + 9 + k][j] = ts * dacc[b].1[k];
+            }
+        }
+        let (al, alphal) = dacc[PAYLOAD];
+        for r in 0..ROBOTS {
+            let (a, alpha) = dacc[r];
+            let mount = vec3::sub(
+                vec3::add(a, vec3::cross(alpha, s[r])),
+                vec3::add(al, vec3::cross(alphal, sl[r])),
+            );
+            let axis = vec3::sub(vec3::cross(alpha, z[r]), vec3::cross(alphal, z[PAYLOAD]));
+            let o = NPHI_ROBOT * r;
+            for k in 0..3 {
+                out.cu[o + k][j] = mount[k];
+            }
+            out.cu[o + 3][j] = axis[0];
+            out.cu[o + 4][j] = axis[1];
+        }
     }
 }
 
@@ -207,6 +407,81 @@ pub fn rows(
 mod tests {
     use super::*;
     use crate::barrier::psi2;
+    use crate::cost::Weights;
+    use crate::coupling::Baumgarte;
+    use proptest::prelude::*;
+
+    fn model(kp: f64, kd: f64) -> ModelParams {
+        ModelParams {
+            team: crate::team::TeamParams {
+                robot: SrbParams::new(
+                    15.0,
+                    [[0.11, 0.002, -0.004], [0.002, 0.25, 0.001], [-0.004, 0.001, 0.28]],
+                )
+                .unwrap(),
+                robot_mount: [0.02, -0.01, 0.1],
+                payload: SrbParams::diagonal(5.0, [0.0542, 0.2833, 0.3042]).unwrap(),
+                payload_mounts: [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]],
+                gravity: 9.81,
+                ts: 1.0 / 60.0,
+                integrator: Integrator::Euler,
+            },
+            friction: FrictionParams {
+                mu: 0.6,
+                fz_max: 150.0,
+            },
+            weights: Weights {
+                q: [1.0; 12],
+                terminal_factor: 10.0,
+                r_grf: 1.0,
+                r_lambda: [1.0; 5],
+            },
+            cbf: CbfParams {
+                d_thr: 0.5,
+                alpha1: 0.4,
+                alpha2: 0.04,
+            },
+            baumgarte: Baumgarte { kp, kd },
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// The structured Euler Jacobians (block-diagonal state passes, hand-written input columns) equal
+        /// the general dual-number ones.
+        #[test]
+        fn structured_jacobians_match_dual_numbers(
+            xs in prop::collection::vec(-1.0f64..1.0, NX),
+            us in prop::collection::vec(-1.0f64..1.0, NU),
+            feet in prop::collection::vec(-1.0f64..1.0, 24),
+            contact in any::<[[bool; LEGS]; ROBOTS]>(),
+            kp in 0.0f64..20.0, kd in 0.0f64..5.0,
+        ) {
+            let m = model(kp, kd);
+            let x: [f64; NX] = core::array::from_fn(|i| if i % 12 == 5 { 3.0 * xs[i] } else { xs[i] });
+            let u: [f64; NU] = core::array::from_fn(|i| 50.0 * us[i]);
+            let mut stance = Stance { contact, feet: [[[0.0; 3]; LEGS]; ROBOTS] };
+            for f in 0..8 {
+                stance.feet[f / 4][f % 4] = [feet[3 * f], feet[3 * f + 1], 0.1 * feet[3 * f + 2]];
+            }
+            let mut fast = Box::new(StageJacobians::ZERO);
+            let mut slow = Box::new(StageJacobians::ZERO);
+            let mut scratch = Box::new([[0.0; NZ]; NOUT]);
+            jacobians_euler(&m, &stance, &x, &u, &mut fast);
+            jacobians_dual(&m, &stance, &x, &u, &mut scratch, &mut slow);
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + a.abs().max(b.abs()));
+            for i in 0..NX {
+                prop_assert!(close(fast.values.f[i], slow.values.f[i]));
+                for j in 0..NX { prop_assert!(close(fast.a[i][j], slow.a[i][j]), "A[{}][{}] {} vs {}", i, j, fast.a[i][j], slow.a[i][j]); }
+                for j in 0..NU { prop_assert!(close(fast.b[i][j], slow.b[i][j]), "B[{}][{}] {} vs {}", i, j, fast.b[i][j], slow.b[i][j]); }
+            }
+            for i in 0..NPHI {
+                prop_assert!(close(fast.values.c[i], slow.values.c[i]));
+                for j in 0..NX { prop_assert!(close(fast.cx[i][j], slow.cx[i][j]), "Cx[{}][{}] {} vs {}", i, j, fast.cx[i][j], slow.cx[i][j]); }
+                for j in 0..NU { prop_assert!(close(fast.cu[i][j], slow.cu[i][j]), "Cu[{}][{}] {} vs {}", i, j, fast.cu[i][j], slow.cu[i][j]); }
+            }
+        }
+    }
 
     #[test]
     fn barrier_gradient_matches_dual_numbers() {
