@@ -8,6 +8,7 @@
 
 pub mod kkt;
 pub mod layout;
+pub mod qp;
 pub mod solver;
 pub mod stage;
 

@@ -8,6 +8,7 @@
 
 use super::kkt::{Kkt, KktError, Rhs, Step};
 use super::layout::{barrier_row, StageLayout, FEET, FRICTION_ROWS, NR, NRB, NRF};
+use super::qp::QpLinearization;
 use super::stage::{self, friction_rows, planar_indices, StageJacobians, StageRows, StageValues};
 use crate::barrier::BODIES;
 use crate::coupling::NPHI;
@@ -316,6 +317,21 @@ impl Nmpc {
         start: Start,
         out_of_time: &mut dyn FnMut() -> bool,
     ) -> SolveInfo {
+        self.run(problem, start, out_of_time, None)
+    }
+
+    /// QP mode: solves `problem` with its constraints frozen at `lin` (see [`super::qp`]).
+    pub fn solve_qp(&mut self, problem: &Problem, lin: &QpLinearization, start: Start) -> SolveInfo {
+        self.run(problem, start, &mut || false, Some(lin))
+    }
+
+    fn run(
+        &mut self,
+        problem: &Problem,
+        start: Start,
+        out_of_time: &mut dyn FnMut() -> bool,
+        lin: Option<&QpLinearization>,
+    ) -> SolveInfo {
         let mut info = SolveInfo {
             status: Status::NumericalFailure,
             iterations: 0,
@@ -358,15 +374,15 @@ impl Nmpc {
         if !cold {
             self.rescale_duals(self.obj_scale / previous_scale);
         }
-        self.init_rows(problem, cold);
+        self.init_rows(problem, cold, lin);
         self.merit_nu = 0.0;
 
         let opts = self.options;
         let mut status = Status::MaxIterations;
         let mut kkt_res = f64::INFINITY;
         for iter in 0..=opts.max_iter {
-            self.evaluate(problem);
-            let (primal, dual, compl) = match self.linearize_and_factor(problem) {
+            self.evaluate(problem, lin);
+            let (primal, dual, compl) = match self.linearize_and_factor(problem, lin) {
                 Ok(m) => m,
                 Err(_) => {
                     status = Status::NumericalFailure;
@@ -399,9 +415,9 @@ impl Nmpc {
             }
             // Keep the barrier target from outrunning the optimality error: a complementarity far below
             // the dual residual only makes the barrier weights huge while the multipliers catch up.
-            self.newton_step(problem, 1e-4 * primal.max(dual));
+            self.newton_step(problem, 1e-4 * primal.max(dual), lin);
         }
-        self.evaluate(problem);
+        self.evaluate(problem, lin);
         info.kkt_residual = kkt_res;
         info.cost = crate::eval::evaluate(problem, &self.trajectory()).cost.total();
         info.max_violation = self.max_violation(problem);
@@ -492,7 +508,7 @@ impl Nmpc {
     /// Slacks, relaxations and duals from the primal iterate: a cold start puts every slack at a fixed
     /// distance from the boundary; a warm start keeps stored duals where they are meaningful and moves
     /// slacks that the new problem pushed to the boundary back inside.
-    fn init_rows(&mut self, problem: &Problem, cold: bool) {
+    fn init_rows(&mut self, problem: &Problem, cold: bool, lin: Option<&QpLinearization>) {
         /// Cold start: complementarity and the smallest slack (scaled units).
         const MU0: f64 = 1e-1;
         const S_MIN: f64 = 1e-2;
@@ -500,7 +516,7 @@ impl Nmpc {
         /// for the previous problem, stays interior for the new one without being thrown back to the
         /// centre.
         const MU_WARM: f64 = 1e-6;
-        self.evaluate_into(problem, false);
+        self.evaluate_into(problem, false, lin);
         let rho = self.penalty;
         for k in 0..N {
             for slot in 0..NR {
@@ -593,27 +609,29 @@ impl Nmpc {
     }
 
     /// Values of dynamics, coupling and rows at the iterate (or at the trial point).
-    fn evaluate_into(&mut self, problem: &Problem, trial: bool) {
+    fn evaluate_into(&mut self, problem: &Problem, trial: bool, lin: Option<&QpLinearization>) {
         let (it, vals, rows) = if trial {
             (&self.trial, &mut self.trial_vals, &mut self.trial_rows)
         } else {
             (&self.it, &mut self.vals, &mut self.rows)
         };
         for k in 0..N {
-            vals[k] = stage::values(&problem.model, &problem.stages[k], &it.x[k], &it.u[k]);
-            stage::rows(
-                problem,
-                &self.layouts[k],
-                &it.x[k],
-                &it.u[k],
-                &it.x[k + 1],
-                &mut rows[k],
-            );
+            let (x, u, xn) = (&it.x[k], &it.u[k], &it.x[k + 1]);
+            match lin {
+                None => {
+                    vals[k] = stage::values(&problem.model, &problem.stages[k], x, u);
+                    stage::rows(problem, &self.layouts[k], x, u, xn, &mut rows[k]);
+                }
+                Some(l) => {
+                    vals[k] = l.values(k, x, u);
+                    l.rows(problem, &self.layouts[k], k, x, u, xn, &mut rows[k]);
+                }
+            }
         }
     }
 
-    fn evaluate(&mut self, problem: &Problem) {
-        self.evaluate_into(problem, false);
+    fn evaluate(&mut self, problem: &Problem, lin: Option<&QpLinearization>) {
+        self.evaluate_into(problem, false, lin);
         self.gradients(problem, self.obj_scale);
         for k in 0..N {
             for i in 0..NX {
@@ -643,7 +661,11 @@ impl Nmpc {
 
     /// Linearizes every stage, accumulates the KKT residuals, and factors the Newton system. Returns the
     /// primal infeasibility, the scaled dual infeasibility and the average complementarity.
-    fn linearize_and_factor(&mut self, problem: &Problem) -> Result<(f64, f64, f64), KktError> {
+    fn linearize_and_factor(
+        &mut self,
+        problem: &Problem,
+        lin: Option<&QpLinearization>,
+    ) -> Result<(f64, f64, f64), KktError> {
         let m = &problem.model;
         let (grad, _) = friction_rows(&m.friction);
         self.row_weights();
@@ -670,14 +692,17 @@ impl Nmpc {
         dual = rx.iter().fold(dual, |a, v| a.max(v.abs()));
 
         for k in (0..N).rev() {
-            stage::jacobians(
-                m,
-                &problem.stages[k],
-                &self.it.x[k],
-                &self.it.u[k],
-                &mut self.jac_scratch,
-                &mut self.jac,
-            );
+            match lin {
+                None => stage::jacobians(
+                    m,
+                    &problem.stages[k],
+                    &self.it.x[k],
+                    &self.it.u[k],
+                    &mut self.jac_scratch,
+                    &mut self.jac,
+                ),
+                Some(l) => self.jac = l.stages[k],
+            }
             let lay = &self.layouts[k];
             let jac = &self.jac;
             // Input stationarity: g_u − Bᵀν_{k+1} − Dᵀμ − Σ z ∇g (active inputs only).
@@ -921,7 +946,7 @@ impl Nmpc {
     }
 
     /// One Mehrotra predictor–corrector step with a merit line search.
-    fn newton_step(&mut self, problem: &Problem, target_floor: f64) {
+    fn newton_step(&mut self, problem: &Problem, target_floor: f64, lin: Option<&QpLinearization>) {
         let (c, n) = self.complementarity();
         let mu = if n > 0 { c / n as f64 } else { 0.0 };
         // Predictor.
@@ -1003,7 +1028,7 @@ impl Nmpc {
         let mut alpha = amax;
         for _ in 0..30 {
             self.set_trial(alpha);
-            self.evaluate_into(problem, true);
+            self.evaluate_into(problem, true, lin);
             let phi = self.merit(problem, target, true);
             if phi <= phi0 + 1e-4 * alpha * dphi.min(0.0) || alpha < 1e-8 {
                 break;
