@@ -230,26 +230,37 @@ impl Kkt {
         if !lu(NLAM, &mut st.dl, &mut st.piv) {
             return Err(KktError::Coupling);
         }
+        // Stage 0's state is fixed (dx₀ = 0): nothing that multiplies it is formed there, and stage 0's
+        // T_x and A' stay zero.
+        let has_state = k > 0;
         for i in 0..NLAM {
-            for j in 0..NX {
-                st.tx[i][j] = -jac.cx[i][j];
+            if has_state {
+                for j in 0..NX {
+                    st.tx[i][j] = -jac.cx[i][j];
+                }
             }
             for v in 0..nv {
                 st.tv[i][v] = -jac.cu[i][layout.vidx[v]];
             }
         }
-        lu_solve_cols(NLAM, NX, &st.dl, &st.piv, &mut st.tx);
+        if has_state {
+            lu_solve_cols(NLAM, NX, &st.dl, &st.piv, &mut st.tx);
+        }
         lu_solve_cols(NLAM, nv, &st.dl, &st.piv, &mut st.tv);
         for i in 0..NX {
             for j in 0..NLAM {
                 st.bl[i][j] = jac.b[i][lambda_index(j)];
             }
-            st.ap[i] = jac.a[i];
+            if has_state {
+                st.ap[i] = jac.a[i];
+            }
             for v in 0..nv {
                 st.bp[i][v] = jac.b[i][layout.vidx[v]];
             }
         }
-        mul_nn(NX, NX, NLAM, &st.bl, &st.tx, &mut st.ap, true);
+        if has_state {
+            mul_nn(NX, NX, NLAM, &st.bl, &st.tx, &mut st.ap, true);
+        }
         mul_nn(NX, nv, NLAM, &st.bl, &st.tv, &mut st.bp, true);
 
         // Stage Hessian: objective, rows, eliminated wrenches, barrier cross terms.
@@ -291,14 +302,20 @@ impl Kkt {
         }
         for i in 0..NLAM {
             for j in 0..NX {
-                sc.w[i][j] = self.hl[k][i] * st.tx[i][j];
+                sc.w[i][j] = if has_state {
+                    self.hl[k][i] * st.tx[i][j]
+                } else {
+                    0.0
+                };
             }
             for v in 0..nv {
                 sc.wv[i][v] = self.hl[k][i] * st.tv[i][v];
             }
         }
-        mul_tn(NX, NX, NLAM, &st.tx, &sc.w, &mut sc.q, true);
-        mul_tn(nv, NX, NLAM, &st.tv, &sc.w, &mut sc.s, false);
+        if has_state {
+            mul_tn(NX, NX, NLAM, &st.tx, &sc.w, &mut sc.q, true);
+            mul_tn(nv, NX, NLAM, &st.tv, &sc.w, &mut sc.s, false);
+        }
         mul_tn(nv, nv, NLAM, &st.tv, &sc.wv, &mut sc.r, true);
         // Barrier rows in stage variables: Δ = E dx + G (dx, dv) with E selecting the body's planar
         // coordinates at k and G = [A'; B'] their rows at k + 1; the term is [E; G]ᵀ W [E; G], formed
@@ -364,12 +381,14 @@ impl Kkt {
         // Riccati step. P A' and P B' are formed as (A'ᵀP)ᵀ and (B'ᵀP)ᵀ (P is symmetric): the products then
         // skip the zero entries of A' and B' — half of A' (position and attitude rows are sparse) and the
         // position and attitude rows of B' (forward Euler: the input moves only velocities).
-        mul_tn(NX, NX, NX, &st.ap, &st.p_next, &mut sc.t36, false);
-        transpose_into(NX, NX, &sc.t36, &mut sc.pa);
         mul_tn(nv, NX, NX, &st.bp, &st.p_next, &mut sc.tnv, false);
         transpose_into(nv, NX, &sc.tnv, &mut sc.pb);
         mul_tn(nv, nv, NX, &st.bp, &sc.pb, &mut sc.r, true);
-        mul_tn(nv, NX, NX, &st.bp, &sc.pa, &mut sc.s, true);
+        if has_state {
+            mul_tn(NX, NX, NX, &st.ap, &st.p_next, &mut sc.t36, false);
+            transpose_into(NX, NX, &sc.t36, &mut sc.pa);
+            mul_tn(nv, NX, NX, &st.bp, &sc.pa, &mut sc.s, true);
+        }
         // Near convergence the barrier weights of active rows reach 1e12 and more; rounding can then cost
         // the reduced Hessian its definiteness. A growing diagonal shift restores it (an inexact Newton
         // step, still consistent with the row updates computed from it).

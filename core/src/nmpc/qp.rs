@@ -41,6 +41,7 @@ impl QpLinearization {
                 &problem.stages[k],
                 &point.x[k],
                 &point.u[k],
+                true,
                 &mut scratch,
                 &mut self.stages[k],
             );

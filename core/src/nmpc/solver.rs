@@ -698,6 +698,7 @@ impl Nmpc {
                     &problem.stages[k],
                     &self.it.x[k],
                     &self.it.u[k],
+                    k > 0,
                     &mut self.jac_scratch,
                     &mut self.jac,
                 ),

@@ -86,17 +86,19 @@ pub fn values(m: &ModelParams, stance: &Stance, x: &[f64; NX], u: &[f64; NU]) ->
 }
 
 /// Values and Jacobians of a stage, written into `out`. Forward Euler takes the structured path
-/// ([`jacobians_euler`]); other integrators the general dual-number one ([`jacobians_dual`]).
+/// ([`jacobians_euler`]); other integrators the general dual-number one ([`jacobians_dual`]). Without
+/// `with_state` (stage 0, whose state is fixed) the Euler path leaves `a` and `cx` as they were.
 pub fn jacobians(
     m: &ModelParams,
     stance: &Stance,
     x: &[f64; NX],
     u: &[f64; NU],
+    with_state: bool,
     scratch: &mut [[f64; NZ]; NOUT],
     out: &mut StageJacobians,
 ) {
     if m.team.integrator == Integrator::Euler {
-        jacobians_euler(m, stance, x, u, out);
+        jacobians_euler(m, stance, x, u, with_state, out);
     } else {
         jacobians_dual(m, stance, x, u, scratch, out);
     }
@@ -159,6 +161,7 @@ pub fn jacobians_euler(
     stance: &Stance,
     x: &[f64; NX],
     u: &[f64; NU],
+    with_state: bool,
     out: &mut StageJacobians,
 ) {
     let p = &m.team;
@@ -167,6 +170,10 @@ pub fn jacobians_euler(
     let xdot = team::derivative_from(x, &acc);
     out.values.f = core::array::from_fn(|i| x[i] + ts * xdot[i]);
     out.values.c = coupling::residual_from(p, &m.baumgarte, x, &acc);
+    input_jacobians(m, stance, x, out);
+    if !with_state {
+        return;
+    }
     out.a = [[0.0; NX]; NX];
     out.cx = [[0.0; NX]; NPHI];
     let ud: [Dual<NX_SRB>; NU] = core::array::from_fn(|k| Dual::c(u[k]));
@@ -211,7 +218,6 @@ pub fn jacobians_euler(
             }
         }
     }
-    input_jacobians(m, stance, x, out);
 }
 
 fn mat_mul(a: &M3<f64>, b: &M3<f64>) -> M3<f64> {
@@ -467,7 +473,7 @@ mod tests {
             let mut fast = Box::new(StageJacobians::ZERO);
             let mut slow = Box::new(StageJacobians::ZERO);
             let mut scratch = Box::new([[0.0; NZ]; NOUT]);
-            jacobians_euler(&m, &stance, &x, &u, &mut fast);
+            jacobians_euler(&m, &stance, &x, &u, true, &mut fast);
             jacobians_dual(&m, &stance, &x, &u, &mut scratch, &mut slow);
             let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + a.abs().max(b.abs()));
             for i in 0..NX {
