@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tandem_core::eval::evaluate;
@@ -73,13 +74,20 @@ fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 }
 
 fn print_iteration(l: &IterationLog) {
-    println!(
+    // A closed pipe only ends the trace.
+    let _ = writeln!(
+        std::io::stdout(),
         "iter {:>3}  primal {:.3e}  dual {:.3e}  compl {:.3e}  alpha {:.2e} / {:.2e}",
-        l.iteration, l.primal, l.dual, l.complementarity, l.alpha_primal, l.alpha_dual
+        l.iteration,
+        l.primal,
+        l.dual,
+        l.complementarity,
+        l.alpha_primal,
+        l.alpha_dual
     );
 }
 
-fn run(cli: Cli) -> Result<()> {
+fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
     match cli.command {
         Command::Eval {
             instance,
@@ -91,7 +99,7 @@ fn run(cli: Cli) -> Result<()> {
                 .to_trajectory()
                 .with_context(|| format!("invalid solution {}", solution.display()))?;
             let report = EvalReport::from(&evaluate(&problem, &traj));
-            print!("{}", report.to_text());
+            write!(out, "{}", report.to_text())?;
             if let Some(out) = json {
                 write_json(&out, &report)?;
             }
@@ -126,30 +134,34 @@ fn run(cli: Cli) -> Result<()> {
                 solver.trace = Some(print_iteration);
             }
             let (info, traj, timing) = solve_repeated(&problem, &mut solver, &from, repeat);
-            println!(
+            writeln!(
+                out,
                 "status {}  iterations {}  cost {:.10e}  max violation {:.3e}  KKT residual {:.3e}",
                 info.status.as_str(),
                 info.iterations,
                 info.cost,
                 info.max_violation,
                 info.kkt_residual
-            );
+            )?;
             if info.relaxed_rows > 0 {
-                println!(
+                writeln!(
+                    out,
                     "relaxed barrier rows: {} (largest {:.3e} m)",
                     info.relaxed_rows, info.max_relaxation
-                );
+                )?;
                 for r in solver.relaxations(&problem) {
-                    println!(
+                    writeln!(
+                        out,
                         "  stage {} body {} obstacle {}: {:.3e} m",
                         r.stage, r.body, r.obstacle, r.amount
-                    );
+                    )?;
                 }
             }
-            println!(
+            writeln!(
+                out,
                 "solve ms over {} repeats: median {:.4}  mean {:.4}  p99 {:.4}  max {:.4}",
                 timing.repeats, timing.median, timing.mean, timing.p99, timing.max
-            );
+            )?;
             if let Some(out) = json {
                 write_json(&out, &result_file(&info, &traj, timing))?;
             }
@@ -158,15 +170,15 @@ fn run(cli: Cli) -> Result<()> {
                 let mut ms: Vec<f64> = run.iter().map(|c| c.ms).collect();
                 let iters: Vec<usize> = run.iter().map(|c| c.info.iterations).collect();
                 let st = tandem_sim::solve::stats(&mut ms);
-                println!(
+                writeln!(out,
                     "closed loop, {} warm cycles: iterations {:?}\n  solve ms: median {:.4}  mean {:.4}  p99 {:.4}  max {:.4}",
                     n, iters, st.median, st.mean, st.p99, st.max
-                );
+                )?;
                 for c in run
                     .iter()
                     .filter(|c| c.info.status != tandem_core::nmpc::Status::Converged)
                 {
-                    println!("  cycle status {}", c.info.status.as_str());
+                    writeln!(out, "  cycle status {}", c.info.status.as_str())?;
                 }
             }
             if let tandem_core::nmpc::Status::InvalidInput(e) = info.status {
@@ -178,8 +190,15 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    match run(Cli::parse(), &mut std::io::stdout().lock()) {
         Ok(()) => ExitCode::SUCCESS,
+        // Output piped into `head` and closed early is not a failure of the command.
+        Err(e)
+            if e.downcast_ref::<std::io::Error>().map(|e| e.kind())
+                == Some(std::io::ErrorKind::BrokenPipe) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("tandem-sim: error: {e:#}");
             ExitCode::from(2)

@@ -76,6 +76,7 @@ impl QpLinearization {
 
     /// Rows of stage `k` at `(x_k, u_k, x_{k+1})`: friction rows as ever (they are linear), barrier rows
     /// along their frozen gradients.
+    #[allow(clippy::too_many_arguments)]
     pub fn rows(
         &self,
         problem: &Problem,
