@@ -112,6 +112,40 @@ fn check_unit_gain(field: &'static str, v: f64) -> Result<(), InvalidInput> {
     }
 }
 
+/// The SRB parameters' fields are public: a caller may have set them by hand, so they are checked again
+/// here — finite, and the stored inverse really the inverse of a positive definite inertia.
+fn check_inertia(field: &'static str, p: &crate::srb::SrbParams) -> Result<(), InvalidInput> {
+    check_finite(
+        field,
+        p.inertia_body
+            .iter()
+            .flatten()
+            .chain(p.inertia_body_inv.iter().flatten()),
+    )?;
+    match crate::srb::SrbParams::new(p.mass, p.inertia_body) {
+        Ok(fresh) => {
+            let close = fresh
+                .inertia_body_inv
+                .iter()
+                .flatten()
+                .zip(p.inertia_body_inv.iter().flatten())
+                .all(|(a, b)| (a - b).abs() <= 1e-9 * (1.0 + a.abs()));
+            if close {
+                Ok(())
+            } else {
+                Err(InvalidInput {
+                    field,
+                    reason: Reason::OutOfRange,
+                })
+            }
+        }
+        Err(_) => Err(InvalidInput {
+            field,
+            reason: Reason::OutOfRange,
+        }),
+    }
+}
+
 impl ModelParams {
     /// Checks the scalars that [`SrbParams`](crate::srb::SrbParams) does not already guard.
     pub fn validate(&self) -> Result<(), InvalidInput> {
@@ -141,6 +175,14 @@ impl ModelParams {
             });
         }
         check_finite("model.cbf.d_thr", [&self.cbf.d_thr])?;
+        if self.cbf.d_thr < 0.0 {
+            return Err(InvalidInput {
+                field: "model.cbf.d_thr",
+                reason: Reason::OutOfRange,
+            });
+        }
+        check_inertia("model.robot.inertia_body", &t.robot)?;
+        check_inertia("model.payload.inertia_body", &t.payload)?;
         check_unit_gain("model.cbf.alpha1", self.cbf.alpha1)?;
         check_unit_gain("model.cbf.alpha2", self.cbf.alpha2)?;
         check_finite("model.baumgarte", [&self.baumgarte.kp, &self.baumgarte.kd])
@@ -164,7 +206,7 @@ impl Problem {
 impl Problem {
     /// The same task one sample later, as a closed loop sees it: measured state `x0`, references and
     /// contact stages moved forward one stage (the last reference extrapolated along its last step, the
-    /// last stage repeated).
+    /// last stage's contacts repeated with its footholds carried along by the robot's reference motion).
     pub fn shifted(&self, x0: &[f64; NX]) -> Problem {
         let mut next = self.clone();
         next.x0 = *x0;
@@ -173,6 +215,15 @@ impl Problem {
             next.xref[HORIZON][i] = 2.0 * self.xref[HORIZON][i] - self.xref[HORIZON - 1][i];
         }
         next.stages.copy_within(1.., 0);
+        let last = &mut next.stages[HORIZON - 1];
+        for (i, feet) in last.feet.iter_mut().enumerate() {
+            let o = crate::team::state_offset(i);
+            for foot in feet.iter_mut() {
+                for c in 0..2 {
+                    foot[c] += self.xref[HORIZON][o + c] - self.xref[HORIZON - 1][o + c];
+                }
+            }
+        }
         next
     }
 }

@@ -22,7 +22,9 @@ const N: usize = HORIZON;
 pub enum Status {
     /// Converged to the tolerance; no barrier row needed relaxing.
     Converged,
-    /// Converged, but some barrier rows could only be met relaxed (see [`Nmpc::relaxations`]).
+    /// Safety could not be met: the plan meets the dynamics, coupling and friction rows but relaxes some
+    /// barrier rows (see [`Nmpc::relaxations`]). Reported whether or not the relaxed problem converged
+    /// within the iteration cap ([`SolveInfo::kkt_residual`] says how far it is from optimal).
     Relaxed,
     /// The iteration cap was reached; the iterate is the best so far and usable.
     MaxIterations,
@@ -67,7 +69,9 @@ pub struct Options {
     /// Convergence tolerance on the scaled KKT conditions.
     pub tol: f64,
     /// L1 penalty on barrier relaxation, in cost units per metre of `ψ₂`. Above every barrier row's
-    /// multiplier, the penalty is exact: a feasible problem's solution has no relaxation.
+    /// multiplier, the penalty is exact: a feasible problem's solution has no relaxation. Active barrier
+    /// rows of this problem carry multipliers up to about 1e9; far larger penalties only make the relaxed
+    /// rows' multipliers dominate the KKT system's rounding.
     pub relax_penalty: f64,
     /// Relaxation (m of `ψ₂`) below which a row counts as met.
     pub relax_report: f64,
@@ -78,7 +82,7 @@ impl Default for Options {
         Options {
             max_iter: 10,
             tol: 1e-8,
-            relax_penalty: 1e12,
+            relax_penalty: 1e10,
             relax_report: 1e-7,
         }
     }
@@ -112,7 +116,8 @@ pub struct IterationLog {
     pub alpha_dual: f64,
 }
 
-/// One relaxed barrier row: stage, body (0, 1 robots; 2 payload), obstacle index, amount (m of `ψ₂`).
+/// One relaxed barrier row: stage, body (0, 1 robots; 2 payload), obstacle index, and by how much the plan
+/// violates the row (m of `ψ₂`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Relaxation {
     pub stage: usize,
@@ -201,6 +206,8 @@ pub struct Nmpc {
     penalty: f64,
     /// Weight of the residuals in the merit function (kept above the multipliers).
     merit_nu: f64,
+    /// Primal infeasibility at the last KKT check.
+    last_primal: f64,
 }
 
 /// Bytes of the whole solver workspace.
@@ -260,6 +267,7 @@ impl Nmpc {
             obj_scale: 1.0,
             penalty: 1.0,
             merit_nu: 0.0,
+            last_primal: f64::INFINITY,
         }
     }
 
@@ -293,7 +301,8 @@ impl Nmpc {
         (0..N).flat_map(move |k| {
             (0..BODIES).flat_map(move |b| {
                 (0..problem.obstacles.len()).filter_map(move |l| {
-                    let amount = self.it.r[k][barrier_row(b, l) - NRF] / scale;
+                    // What the plan lacks on the unrelaxed row (its value at the last evaluation).
+                    let amount = -self.rows[k].g[barrier_row(b, l)] / scale;
                     (amount > thr).then_some(Relaxation {
                         stage: k,
                         body: b,
@@ -370,6 +379,7 @@ impl Nmpc {
         self.prev_contact = core::array::from_fn(|k| problem.stages[k].contact);
         self.has_solution = true;
         let previous_scale = self.obj_scale;
+        self.last_primal = f64::INFINITY;
         self.scale_objective(problem);
         if !cold {
             self.rescale_duals(self.obj_scale / previous_scale);
@@ -390,6 +400,7 @@ impl Nmpc {
                 }
             };
             kkt_res = dual;
+            self.last_primal = primal;
             info.iterations = iter;
             if let Some(trace) = self.trace {
                 let (alpha_primal, alpha_dual) = self.last_alpha;
@@ -425,10 +436,13 @@ impl Nmpc {
             info.relaxed_rows += 1;
             info.max_relaxation = info.max_relaxation.max(r.amount);
         }
-        info.status = if status == Status::Converged && info.relaxed_rows > 0 {
-            Status::Relaxed
-        } else {
-            status
+        // A plan that meets every constraint but some barrier rows says so, converged or not: that safety
+        // was given up matters more to the caller than how close to optimal the relaxed plan is (the KKT
+        // residual tells that).
+        let relaxed_plan = info.relaxed_rows > 0 && self.last_primal <= 1e-6;
+        info.status = match status {
+            Status::Converged | Status::MaxIterations | Status::TimeBudget if relaxed_plan => Status::Relaxed,
+            other => other,
         };
         info
     }
@@ -542,19 +556,17 @@ impl Nmpc {
                     }
                     continue;
                 }
-                // Relaxed row. Fresh: a row the start satisfies gets a tiny relaxation whose dual takes
-                // the whole penalty (ρ − z − z_r = 0 holds from the start); a violated row is relaxed by
-                // what it lacks.
+                // Relaxed row, fresh: the point of the central path for this row alone at MU0 — satisfied
+                // rows get a tiny relaxation whose dual carries the penalty, violated rows a relaxation of
+                // what they lack and a slack whose dual carries it — so that no pair starts far off
+                // centre whatever the start's safety.
                 let j = slot - NRF;
                 if fresh {
-                    let r = (S_MIN - g).max(0.0);
-                    let s = (g + r).max(S_MIN);
-                    let z = (MU0 / s).min(0.5 * rho);
-                    let zr = rho - z;
+                    let (s, r) = central_relaxed_pair(g, MU0, rho);
                     it.s[k][slot] = s;
-                    it.z[k][slot] = z;
-                    it.zr[k][j] = zr;
-                    it.r[k][j] = r.max(MU0 / zr);
+                    it.z[k][slot] = MU0 / s;
+                    it.r[k][j] = r;
+                    it.zr[k][j] = MU0 / r;
                 } else {
                     lift_pair(&mut it.r[k][j], &mut it.zr[k][j], MU_WARM);
                     it.s[k][slot] = (g + it.r[k][j]).max(0.0);
@@ -645,15 +657,10 @@ impl Nmpc {
     fn row_weights(&mut self) {
         for k in 0..N {
             for slot in 0..NR {
-                self.sigma[k][slot] = if !self.layouts[k].active[slot] {
-                    0.0
-                } else if slot < NRF {
-                    self.it.z[k][slot] / self.it.s[k][slot]
+                self.sigma[k][slot] = if self.layouts[k].active[slot] {
+                    self.row_newton(k, slot, 0.0, false).sigma
                 } else {
-                    let j = slot - NRF;
-                    let s1 = self.it.z[k][slot] / self.it.s[k][slot];
-                    let s2 = self.it.zr[k][j] / self.it.r[k][j];
-                    s1 * s2 / (s1 + s2)
+                    0.0
                 };
             }
         }
@@ -820,8 +827,7 @@ impl Nmpc {
         for k in 0..N {
             for slot in 0..NR {
                 self.w[k][slot] = if self.layouts[k].active[slot] {
-                    let (_, gamma) = self.row_terms(k, slot, target, corr);
-                    self.it.z[k][slot] - gamma
+                    self.it.z[k][slot] - self.row_newton(k, slot, target, corr).gamma
                 } else {
                     0.0
                 };
@@ -829,36 +835,42 @@ impl Nmpc {
         }
     }
 
-    /// `(σ, γ)` of one row: `dz = −σ Δ − γ` for a row step `Δ = ∇g·dw`.
-    fn row_terms(&self, k: usize, slot: usize, target: f64, corr: bool) -> (f64, f64) {
+    /// The Newton system of one row for a barrier target `target`, with Mehrotra's second-order term when
+    /// `corr`.
+    fn row_newton(&self, k: usize, slot: usize, target: f64, corr: bool) -> RowNewton {
         let it = &self.it;
         let (s, z) = (it.s[k][slot], it.z[k][slot]);
         let mut rc1 = s * z - target;
         if corr {
             rc1 += self.aff.ds[k][slot] * self.aff.dz[k][slot];
         }
-        let mut e = self.rows[k].g[slot] - s;
+        let e = self.rows[k].g[slot] - s;
         if slot < NRF {
-            let sig = z / s;
-            return (sig, sig * e + rc1 / s);
+            return RowNewton::new(s, z, e, rc1, None);
         }
         let j = slot - NRF;
         let (r, zr) = (it.r[k][j], it.zr[k][j]);
-        e += r;
         let mut rc2 = r * zr - target;
         if corr {
             rc2 += self.aff.dr[k][j] * self.aff.dzr[k][j];
         }
-        let rd = self.penalty - z - zr;
-        let (s1, s2) = (z / s, zr / r);
-        let sig = s1 * s2 / (s1 + s2);
-        (sig, sig * e + rc1 / s - s1 * (rd + rc1 / s + rc2 / r) / (s1 + s2))
+        RowNewton::new(
+            s,
+            z,
+            e + r,
+            rc1,
+            Some(Relax {
+                r,
+                zr,
+                rc2,
+                rd: self.penalty - z - zr,
+            }),
+        )
     }
 
     /// Row steps `ds, dz, dr, dz_r` from the primal step in `self.step`.
     fn row_steps(&self, target: f64, corr: bool, problem: &Problem, out: &mut RowStep) {
         let (grad, _) = friction_rows(&problem.model.friction);
-        let it = &self.it;
         for k in 0..N {
             for slot in 0..NR {
                 if !self.layouts[k].active[slot] {
@@ -882,33 +894,13 @@ impl Nmpc {
                         })
                         .sum::<f64>()
                 };
-                let (s, z) = (it.s[k][slot], it.z[k][slot]);
-                let mut rc1 = s * z - target;
-                if corr {
-                    rc1 += self.aff.ds[k][slot] * self.aff.dz[k][slot];
+                let (ds, dz, relax) = self.row_newton(k, slot, target, corr).step(delta);
+                out.ds[k][slot] = ds;
+                out.dz[k][slot] = dz;
+                if let Some((dr, dzr)) = relax {
+                    out.dr[k][slot - NRF] = dr;
+                    out.dzr[k][slot - NRF] = dzr;
                 }
-                let mut e = self.rows[k].g[slot] - s;
-                if slot >= NRF {
-                    // Relaxed row: solve for dr first (its formula stays accurate when r is tiny), then
-                    // ds = Δ + dr + e and the duals from their complementarity rows.
-                    let j = slot - NRF;
-                    let (r, zr) = (it.r[k][j], it.zr[k][j]);
-                    e += r;
-                    let mut rc2 = r * zr - target;
-                    if corr {
-                        rc2 += self.aff.dr[k][j] * self.aff.dzr[k][j];
-                    }
-                    let rd = self.penalty - z - zr;
-                    let (s1, s2) = (z / s, zr / r);
-                    let dr = -(rd + rc1 / s + rc2 / r + s1 * (delta + e)) / (s1 + s2);
-                    out.dr[k][j] = dr;
-                    out.dzr[k][j] = -(rc2 + zr * dr) / r;
-                    out.ds[k][slot] = delta + dr + e;
-                } else {
-                    out.ds[k][slot] = delta + e;
-                }
-                // z ds + s dz = −rc1.
-                out.dz[k][slot] = -(rc1 + z * out.ds[k][slot]) / s;
             }
         }
     }
@@ -1021,7 +1013,9 @@ impl Nmpc {
         }
         // The residual weight must exceed the multipliers and make the step a descent direction:
         // D_obj − ν‖c‖₁ ≤ −½ D_obj when the objective part alone would rise.
-        if viol0 > 0.0 && dphi > 0.0 {
+        // (Only while the residuals are well above rounding: forcing descent against residuals of 1e-12
+        // would make the weight so large that rounding noise decides the line search.)
+        if viol0 > 1e-6 && dphi > 0.0 {
             self.merit_nu = self.merit_nu.max(1.5 * dphi / viol0);
         }
         dphi -= self.merit_nu * viol0;
@@ -1036,8 +1030,9 @@ impl Nmpc {
             }
             alpha *= 0.5;
         }
-        // Accept: primal and equality multipliers at alpha, row duals at the dual step length.
-        let beta = alpha;
+        // Accept: primal at alpha; all multipliers at the dual step length (rows and equalities together,
+        // so that a shortened primal step does not leave the dual residual inconsistent).
+        let beta = adual;
         self.last_alpha = (alpha, adual);
         let it = &mut self.it;
         it.x = self.trial.x;
@@ -1139,6 +1134,103 @@ impl Nmpc {
         let e = crate::eval::evaluate(problem, &self.trajectory());
         e.violations.max()
     }
+}
+
+/// Barrier weights beyond this are not formed: a strongly active row's `z/s` grows without bound as the
+/// complementarity vanishes, and the step's `z⁺ = w − σΔ` would then cancel catastrophically. Capping
+/// `σ` is linearizing the row's complementarity around a slightly larger slack — an inexact Newton step
+/// whose row updates stay consistent with the factorization.
+const SIGMA_MAX: f64 = 1e10;
+
+/// The relaxation part of a barrier row's Newton system.
+#[derive(Clone, Copy)]
+struct Relax {
+    r: f64,
+    zr: f64,
+    /// `r z_r − target` (with the corrector term).
+    rc2: f64,
+    /// `ρ − z − z_r`.
+    rd: f64,
+}
+
+/// One row's Newton system eliminated down to its effect on the primal step: `dz = −σ Δ − γ` for a row
+/// step `Δ = ∇g·dw`. Rows `g − s = 0` (friction) or `g + r − s = 0` with `r ≥ 0` under the penalty
+/// (barrier).
+struct RowNewton {
+    sigma: f64,
+    gamma: f64,
+    z: f64,
+    /// Effective slack (see [`SIGMA_MAX`]), row residual, `s z − target`.
+    se: f64,
+    e: f64,
+    rc1: f64,
+    relax: Option<(Relax, f64, f64, f64)>,
+}
+
+impl RowNewton {
+    fn new(s: f64, z: f64, e: f64, rc1: f64, relax: Option<Relax>) -> Self {
+        let se = s.max(z / SIGMA_MAX);
+        let s1 = z / se;
+        match relax {
+            None => RowNewton {
+                sigma: s1,
+                gamma: s1 * e + rc1 / se,
+                z,
+                se,
+                e,
+                rc1,
+                relax: None,
+            },
+            Some(x) => {
+                let re = x.r.max(x.zr / SIGMA_MAX);
+                let s2 = x.zr / re;
+                let sigma = s1 * s2 / (s1 + s2);
+                let gamma = sigma * e + rc1 / se - s1 * (x.rd + rc1 / se + x.rc2 / re) / (s1 + s2);
+                RowNewton {
+                    sigma,
+                    gamma,
+                    z,
+                    se,
+                    e,
+                    rc1,
+                    relax: Some((x, re, s1, s2)),
+                }
+            }
+        }
+    }
+
+    /// `(ds, dz, Some((dr, dz_r)))` for a row step `Δ`. The relaxation step is solved first: its formula
+    /// stays accurate when `r` is tiny.
+    fn step(&self, delta: f64) -> (f64, f64, Option<(f64, f64)>) {
+        let (ds, rel) = match self.relax {
+            None => (delta + self.e, None),
+            Some((x, re, s1, s2)) => {
+                let dr = -(x.rd + self.rc1 / self.se + x.rc2 / re + s1 * (delta + self.e)) / (s1 + s2);
+                (delta + dr + self.e, Some((dr, -(x.rc2 + x.zr * dr) / re)))
+            }
+        };
+        (ds, -(self.rc1 + self.z * ds) / self.se, rel)
+    }
+}
+
+/// `(s, r)` with `s − r = g`, `s z = r z_r = μ` and `z + z_r = ρ`: the central point of one relaxed row
+/// (`μ/s + μ/(s − g) = ρ`, a quadratic in `s`; its root above `max(g, 0)`).
+fn central_relaxed_pair(g: f64, mu: f64, rho: f64) -> (f64, f64) {
+    let b = rho * g + 2.0 * mu;
+    let root = libm::sqrt((b * b - 4.0 * rho * mu * g).max(0.0));
+    // The larger root, written without cancellation for either sign of b.
+    let s = if b >= 0.0 {
+        (b + root) / (2.0 * rho)
+    } else {
+        2.0 * mu * g / (b - root)
+    };
+    // Guard the subtraction for rows far inside (s ≈ g): r from the product form instead.
+    let r = if g > 0.0 {
+        mu * s / (rho * s - mu).max(mu)
+    } else {
+        s - g
+    };
+    (s, r.max(f64::MIN_POSITIVE))
 }
 
 /// Raises the smaller of a slack and its dual until their product is at least `mu` (warm starts: a pair
