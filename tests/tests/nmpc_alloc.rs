@@ -67,7 +67,10 @@ const STEPS: usize = 100;
 #[test]
 fn closed_loop_solves_allocate_nothing() {
     // The workspace's size is a target (512 KiB), reported here and in the README, not asserted.
-    println!("WORKSPACE_BYTES = {WORKSPACE_BYTES} ({:.1} KiB)", WORKSPACE_BYTES as f64 / 1024.0);
+    println!(
+        "WORKSPACE_BYTES = {WORKSPACE_BYTES} ({:.1} KiB)",
+        WORKSPACE_BYTES as f64 / 1024.0
+    );
     // The window must see an allocation when there is one, or a zero below proves nothing.
     let (b, n) = counted(|| std::hint::black_box(Box::new([0u8; 64])));
     drop(b);
