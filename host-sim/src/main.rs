@@ -55,6 +55,9 @@ enum Command {
         /// Convergence tolerance.
         #[arg(long, default_value_t = 1e-8)]
         tol: f64,
+        /// Time budget per solve (ms): the solve stops after the iteration that ends past it.
+        #[arg(long, value_name = "MS")]
+        budget_ms: Option<f64>,
         /// Write the result file here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -112,6 +115,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             warm,
             max_iter,
             tol,
+            budget_ms,
             json,
             trace,
             closed_loop: cycles,
@@ -133,7 +137,12 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             if trace {
                 solver.trace = Some(print_iteration);
             }
-            let (info, traj, timing) = solve_repeated(&problem, &mut solver, &from, repeat);
+            let budget = match budget_ms {
+                Some(ms) if ms.is_finite() && ms > 0.0 => Some(std::time::Duration::from_secs_f64(ms * 1e-3)),
+                Some(ms) => anyhow::bail!("--budget-ms must be a positive number of milliseconds, got {ms}"),
+                None => None,
+            };
+            let (info, traj, timing) = solve_repeated(&problem, &mut solver, &from, repeat, budget);
             writeln!(
                 out,
                 "status {}  iterations {}  cost {:.10e}  max violation {:.3e}  KKT residual {:.3e}",

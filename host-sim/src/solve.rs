@@ -2,7 +2,7 @@
 //! repeated solves from the same start.
 
 use crate::solution::{ResultFile, SolveMs};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tandem_core::nmpc::{Nmpc, SolveInfo, Start};
 use tandem_core::problem::{Problem, Trajectory};
 
@@ -36,12 +36,14 @@ pub fn stats(times_ms: &mut [f64]) -> SolveMs {
 }
 
 /// Solves `problem` `repeats` times from the same start; returns the last solve's info and plan with the
-/// timing statistics. The workspace is boxed: it is a few hundred kilobytes.
+/// timing statistics. The workspace is boxed: it is a few hundred kilobytes. With a `budget`, each solve
+/// stops after the first iteration that ends past it (status `time_budget`).
 pub fn solve_repeated(
     problem: &Problem,
     solver: &mut Nmpc,
     from: &StartFrom,
     repeats: usize,
+    budget: Option<Duration>,
 ) -> (SolveInfo, Trajectory, SolveMs) {
     let mut times = Vec::with_capacity(repeats.max(1));
     let mut last = None;
@@ -54,7 +56,10 @@ pub fn solve_repeated(
             }
         };
         let t0 = Instant::now();
-        let info = solver.solve(problem, start);
+        let info = match budget {
+            Some(b) => solver.solve_until(problem, start, &mut || t0.elapsed() >= b),
+            None => solver.solve(problem, start),
+        };
         times.push(t0.elapsed().as_secs_f64() * 1e3);
         last = Some(info);
     }
