@@ -147,6 +147,20 @@ pub fn jacobian<const NI: usize, const NO: usize, const K: usize, F>(
 where
     F: Fn(&[Dual<K>; NI]) -> [Dual<K>; NO],
 {
+    jacobian_into(f, x, |o, i, d| jac[o][i] = d)
+}
+
+/// As [`jacobian`], handing each entry to `sink(o, i, ∂f_o/∂x_i)` instead of storing one dense block: a
+/// caller that keeps the Jacobian in pieces needs no `NO × NI` block besides them.
+pub fn jacobian_into<const NI: usize, const NO: usize, const K: usize, F, S>(
+    f: F,
+    x: &[f64; NI],
+    mut sink: S,
+) -> [f64; NO]
+where
+    F: Fn(&[Dual<K>; NI]) -> [Dual<K>; NO],
+    S: FnMut(usize, usize, f64),
+{
     let mut values = [0.0; NO];
     let mut c0 = 0;
     while c0 < NI {
@@ -163,7 +177,7 @@ where
                 values[o] = y.v;
             }
             for j in 0..K.min(NI - c0) {
-                jac[o][c0 + j] = y.d[j];
+                sink(o, c0 + j, y.d[j]);
             }
         }
         c0 += K.max(1);

@@ -62,7 +62,7 @@ pub fn mul_tn<const CA: usize, const CB: usize, const CC: usize>(
 }
 
 /// `c[i][j] += Σ_l a[l][i] b[l][j]` for `j ≥ i` only (`i, j < n`, `l < k`): the upper triangle of a
-/// product known to be symmetric, at half the cost. Mirror it with [`mirror_upper`].
+/// product known to be symmetric, at half the cost.
 pub fn mul_tn_upper<const CA: usize, const CB: usize, const CC: usize>(
     n: usize,
     k: usize,
@@ -97,12 +97,84 @@ pub fn transpose_into<const CA: usize, const CO: usize>(
     }
 }
 
-/// Copies the upper triangle of the leading `n × n` block onto the lower one.
-pub fn mirror_upper<const C: usize>(n: usize, c: &mut [[f64; C]]) {
+/// Entries of a packed triangle of an `n × n` matrix (diagonal included).
+pub const fn packed_len(n: usize) -> usize {
+    n * (n + 1) / 2
+}
+
+/// Index of entry `(i, j)`, `j ≤ i`, of a lower triangle packed by rows ([`pack_lower`]); the same for every
+/// size, so a triangle of a smaller active size packs into the front of the same storage.
+#[inline]
+fn lower_index(i: usize, j: usize) -> usize {
+    i * (i + 1) / 2 + j
+}
+
+/// Packs the upper triangle of the leading `n × n` block by rows into `out[..packed_len(n)]`: the storage
+/// of a symmetric matrix.
+#[inline]
+pub fn pack_upper<const C: usize>(n: usize, a: &[[f64; C]], out: &mut [f64]) {
+    let mut o = 0;
+    for i in 0..n {
+        out[o..o + n - i].copy_from_slice(&a[i][i..n]);
+        o += n - i;
+    }
+}
+
+/// The full `n × n` symmetric matrix whose upper triangle `p` holds ([`pack_upper`]).
+#[inline]
+pub fn unpack_symmetric<const C: usize>(n: usize, p: &[f64], out: &mut [[f64; C]]) {
+    let mut o = 0;
+    for i in 0..n {
+        out[i][i..n].copy_from_slice(&p[o..o + n - i]);
+        o += n - i;
+    }
     for i in 0..n {
         for j in 0..i {
-            c[i][j] = c[j][i];
+            out[i][j] = out[j][i];
         }
+    }
+}
+
+/// `y[..n] (+)= S x[..n]` for the symmetric `S` packed by [`pack_upper`]. Each entry is the same sum in the
+/// same order as [`mul_nv`] on the full matrix (columns left to right), yet the packed rows are only read
+/// contiguously: the part of row `r` left of the diagonal is column `r` above it, so it is accumulated in
+/// `head[r]` while the rows above are walked. Rows go in pairs so that two sums advance at once (a single
+/// one would wait on its own additions).
+#[inline]
+pub fn mul_sym_packed_v<const C: usize>(n: usize, p: &[f64], x: &[f64; C], y: &mut [f64; C], acc: bool) {
+    let mut head = [0.0; C];
+    let store = |y: &mut [f64; C], i: usize, s: f64| y[i] = if acc { y[i] + s } else { s };
+    let mut rest = p;
+    let mut i = 0;
+    while i + 1 < n {
+        let (r0, tail) = rest.split_at(n - i);
+        let (r1, tail) = tail.split_at(n - i - 1);
+        rest = tail;
+        let (x0, x1) = (x[i], x[i + 1]);
+        let mut s0 = head[i] + r0[0] * x0 + r0[1] * x1;
+        let mut s1 = head[i + 1] + r0[1] * x0 + r1[0] * x1;
+        let right = r0[2..].iter().zip(&r1[1..]).zip(&x[i + 2..n]);
+        for (((a, b), xj), h) in right.zip(&mut head[i + 2..n]) {
+            s0 += a * xj;
+            s1 += b * xj;
+            *h = *h + a * x0 + b * x1;
+        }
+        store(y, i, s0);
+        store(y, i + 1, s1);
+        i += 2;
+    }
+    if i < n {
+        store(y, i, head[i] + rest[0] * x[i]);
+    }
+}
+
+/// Packs the lower triangle of the leading `n × n` block by rows into `out[..packed_len(n)]` (a triangular
+/// factor).
+#[inline]
+pub fn pack_lower<const C: usize>(n: usize, a: &[[f64; C]], out: &mut [f64]) {
+    for i in 0..n {
+        let o = lower_index(i, 0);
+        out[o..=o + i].copy_from_slice(&a[i][..=i]);
     }
 }
 
@@ -155,19 +227,31 @@ pub fn cholesky<const C: usize>(n: usize, a: &mut [[f64; C]]) -> bool {
 
 /// Solves `L Lᵀ x = b` in place for one vector, `l` from [`cholesky`].
 pub fn cholesky_solve<const C: usize>(n: usize, l: &[[f64; C]], b: &mut [f64]) {
+    cholesky_solve_by(n, |i, j| l[i][j], b);
+}
+
+/// [`cholesky_solve`] with the factor packed by [`pack_lower`].
+#[inline]
+pub fn cholesky_solve_packed(n: usize, l: &[f64], b: &mut [f64]) {
+    cholesky_solve_by(n, |i, j| l[lower_index(i, j)], b);
+}
+
+/// Forward and back substitution with the factor's entries `l(i, j)`, `j ≤ i`, however they are stored.
+#[inline(always)]
+fn cholesky_solve_by(n: usize, l: impl Fn(usize, usize) -> f64, b: &mut [f64]) {
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
-            s -= l[i][k] * b[k];
+            s -= l(i, k) * b[k];
         }
-        b[i] = s / l[i][i];
+        b[i] = s / l(i, i);
     }
     for i in (0..n).rev() {
         let mut s = b[i];
         for k in i + 1..n {
-            s -= l[k][i] * b[k];
+            s -= l(k, i) * b[k];
         }
-        b[i] = s / l[i][i];
+        b[i] = s / l(i, i);
     }
 }
 
@@ -383,6 +467,49 @@ mod tests {
         let mut sing = [[1.0, 2.0], [2.0, 4.0]];
         assert!(!lu(2, &mut sing, &mut [0; 2]));
         assert!(!cholesky(2, &mut [[1.0, 2.0], [2.0, 1.0]]));
+    }
+
+    #[test]
+    fn packed_storage_gives_the_dense_results() {
+        let a = [
+            [4.0, 1.0, 0.5, 0.1],
+            [1.0, 3.0, 0.2, -0.3],
+            [0.5, 0.2, 2.0, 0.7],
+            [0.1, -0.3, 0.7, 5.0],
+        ];
+        let n = 4;
+        let mut up = [0.0; packed_len(4)];
+        pack_upper(n, &a, &mut up);
+        let mut full = [[0.0; 4]; 4];
+        unpack_symmetric(n, &up, &mut full);
+        assert_eq!(full, a);
+        let x = [0.3, -1.7, 2.9, 0.11];
+        let (mut y1, mut y2) = ([1.0; 4], [1.0; 4]);
+        mul_nv(n, n, &a, &x, &mut y1, true);
+        mul_sym_packed_v(n, &up, &x, &mut y2, true);
+        assert_eq!(y1, y2);
+        // Exactly the dense sums, for odd and even sizes.
+        for m in [1, 2, 5, 36, 37] {
+            let s: [[f64; 37]; 37] = core::array::from_fn(|i| {
+                core::array::from_fn(|j| libm::sin((1 + i * j + i + j) as f64) / (1.0 + (i + j) as f64))
+            });
+            let mut sp = [0.0; packed_len(37)];
+            pack_upper(m, &s, &mut sp);
+            let x: [f64; 37] = core::array::from_fn(|i| libm::cos(3.0 * i as f64) * 1e3);
+            let (mut y1, mut y2) = ([0.0; 37], [0.0; 37]);
+            mul_nv(m, m, &s, &x, &mut y1, false);
+            mul_sym_packed_v(m, &sp, &x, &mut y2, false);
+            assert_eq!(y1, y2, "size {m}");
+        }
+        // A factor of a smaller active size (3) in storage for 4.
+        let mut l = a;
+        assert!(cholesky(3, &mut l));
+        let mut lp = [f64::NAN; packed_len(4)];
+        pack_lower(3, &l, &mut lp);
+        let (mut b1, mut b2) = (x, x);
+        cholesky_solve(3, &l, &mut b1);
+        cholesky_solve_packed(3, &lp, &mut b2);
+        assert_eq!(b1, b2);
     }
 
     #[test]

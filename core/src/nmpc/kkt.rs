@@ -19,20 +19,29 @@ use crate::barrier::BODIES;
 use crate::coupling::NPHI;
 use crate::friction::FrictionParams;
 use crate::linalg::{
-    cholesky, cholesky_solve, cholesky_solve_cols, lu, lu_solve, lu_solve_cols, lu_solve_t, mirror_upper,
-    mul_nn, mul_nv, mul_tn, mul_tn_upper, mul_tv, transpose_into,
+    cholesky, cholesky_solve_cols, cholesky_solve_packed, lu, lu_solve, lu_solve_cols, lu_solve_t, mul_nn,
+    mul_nv, mul_sym_packed_v, mul_tn, mul_tn_upper, mul_tv, pack_lower, pack_upper, packed_len,
+    transpose_into, unpack_symmetric,
 };
 use crate::problem::{HORIZON, MAX_OBSTACLES};
-use crate::team::{NU, NX};
+use crate::srb::NX_SRB;
+use crate::team::{state_offset, NU, NX};
 
 const N: usize = HORIZON;
 
-/// What the factorization keeps of one stage.
+/// What the factorization keeps of one stage. The workspace holds eight of these, so the large blocks are
+/// kept in their smallest exact form: the state Jacobian by its diagonal blocks, the symmetric and
+/// triangular ones packed.
 #[derive(Clone, Copy)]
 struct StageFactor {
-    layout: StageLayout,
-    /// Reduced dynamics `A' = A + B_λ T_x`, `B' = B_v + B_λ T_v`.
-    ap: [[f64; NX]; NX],
+    /// The diagonal blocks of the state Jacobian `A`, one per body: each body's dynamics depends on its own
+    /// state only (the bodies interact through the wrench inputs and the coupling rows), whatever the
+    /// integrator, so `A` has no other entries. The reduced `A' = A + B_λ T_x` is dense and is not kept:
+    /// the factorization forms it where it needs it ([`StageFactor::ap_row`]), a right-hand side applies it
+    /// through its factors ([`StageFactor::ap_mul`], [`StageFactor::ap_t_mul`]). Stage 0 has neither (its
+    /// state is fixed: `dx₀ = 0`).
+    a: [[[f64; NX_SRB]; NX_SRB]; BODIES],
+    /// Reduced input matrix `B' = B_v + B_λ T_v`.
     bp: [[f64; NF]; NX],
     /// `B_λ`, the wrench columns of `B`.
     bl: [[f64; NLAM]; NX],
@@ -42,26 +51,21 @@ struct StageFactor {
     /// LU factors of `∂(coupling)/∂λ`.
     dl: [[f64; NLAM]; NLAM],
     piv: [usize; NLAM],
-    /// Feedback `dv = K dx + k` and the Cholesky factor of the reduced input Hessian.
+    /// Feedback `dv = K dx + k` and the Cholesky factor of the reduced input Hessian (lower triangle packed
+    /// by rows, [`pack_lower`]).
     k: [[f64; NX]; NF],
-    rchol: [[f64; NF]; NF],
-    /// Cost-to-go Hessian of the next stage, `P_{k+1}`.
-    p_next: [[f64; NX]; NX],
+    rchol: [f64; packed_len(NF)],
+    /// Cost-to-go Hessian of the next stage, `P_{k+1}` (symmetric: upper triangle packed by rows,
+    /// [`pack_upper`]).
+    p_next: [f64; packed_len(NX)],
     /// Barrier weights per body: `W = Σ σ [ga; gb][ga; gb]ᵀ` over its rows, in the planar coordinates at
     /// stages `k` and `k + 1`.
     wb: [[[f64; 8]; 8]; BODIES],
-    /// The rows' barrier weights `σ`.
-    sigma: [f64; NR],
 }
 
 impl StageFactor {
     const ZERO: StageFactor = StageFactor {
-        layout: StageLayout {
-            vidx: [0; NF],
-            nv: 0,
-            active: [false; NR],
-        },
-        ap: [[0.0; NX]; NX],
+        a: [[[0.0; NX_SRB]; NX_SRB]; BODIES],
         bp: [[0.0; NF]; NX],
         bl: [[0.0; NLAM]; NX],
         tx: [[0.0; NX]; NLAM],
@@ -69,11 +73,49 @@ impl StageFactor {
         dl: [[0.0; NLAM]; NLAM],
         piv: [0; NLAM],
         k: [[0.0; NX]; NF],
-        rchol: [[0.0; NF]; NF],
-        p_next: [[0.0; NX]; NX],
+        rchol: [0.0; packed_len(NF)],
+        p_next: [0.0; packed_len(NX)],
         wb: [[[0.0; 8]; 8]; BODIES],
-        sigma: [0.0; NR],
     };
+
+    /// Row `i` of `A' = A + B_λ T_x`.
+    fn ap_row(&self, i: usize, row: &mut [f64; NX]) {
+        let (b, r) = (i / NX_SRB, i % NX_SRB);
+        let o = state_offset(b);
+        row.fill(0.0);
+        row[o..o + NX_SRB].copy_from_slice(&self.a[b][r]);
+        mul_tv(NLAM, NX, &self.tx, &self.bl[i], row, true);
+    }
+
+    /// `y += A' v = A v + B_λ (T_x v)`.
+    fn ap_mul(&self, v: &[f64; NX], y: &mut [f64; NX]) {
+        let mut tv = [0.0; NLAM];
+        mul_nv(NLAM, NX, &self.tx, v, &mut tv, false);
+        let mut av = [0.0; NX];
+        mul_nv(NX, NLAM, &self.bl, &tv, &mut av, false);
+        for b in 0..BODIES {
+            let o = state_offset(b);
+            mul_nv(NX_SRB, NX_SRB, &self.a[b], &v[o..], &mut av[o..], true);
+        }
+        for (y, a) in y.iter_mut().zip(&av) {
+            *y += a;
+        }
+    }
+
+    /// `y += A'ᵀ v = Aᵀ v + T_xᵀ (B_λᵀ v)`.
+    fn ap_t_mul(&self, v: &[f64; NX], y: &mut [f64; NX]) {
+        let mut bv = [0.0; NLAM];
+        mul_tv(NX, NLAM, &self.bl, v, &mut bv, false);
+        let mut av = [0.0; NX];
+        mul_tv(NLAM, NX, &self.tx, &bv, &mut av, false);
+        for b in 0..BODIES {
+            let o = state_offset(b);
+            mul_tv(NX_SRB, NX_SRB, &self.a[b], &v[o..], &mut av[o..], true);
+        }
+        for (y, a) in y.iter_mut().zip(&av) {
+            *y += a;
+        }
+    }
 }
 
 /// Scratch blocks of one factorization step (kept in the workspace, not on the stack).
@@ -82,14 +124,18 @@ struct Scratch {
     q: [[f64; NX]; NX],
     s: [[f64; NX]; NF],
     r: [[f64; NF]; NF],
-    pa: [[f64; NX]; NX],
+    /// `P_{k+1}`, unpacked; then `P A'` over it, once `P` itself is no longer needed.
+    p: [[f64; NX]; NX],
+    /// `P B'`.
     pb: [[f64; NF]; NX],
+    /// `B'ᵀ P`, then `A'ᵀ P`, before they are transposed into `pb` and `p`.
+    t: [[f64; NX]; NX],
+    /// The Cholesky factor of the reduced input Hessian, before it is packed.
+    chol: [[f64; NF]; NF],
     w: [[f64; NX]; NLAM],
     wv: [[f64; NF]; NLAM],
     ya: [[f64; NX]; 4],
     yb: [[f64; NF]; 4],
-    t36: [[f64; NX]; NX],
-    tnv: [[f64; NX]; NF],
 }
 
 /// Why a factorization failed.
@@ -102,8 +148,11 @@ pub enum KktError {
 }
 
 /// Inputs of one right-hand side: the objective gradient, the row weights `z − γ`, the dynamics defects
-/// `F(x_k, u_k) − x_{k+1}` and the coupling rows.
+/// `F(x_k, u_k) − x_{k+1}` and the coupling rows; and the layouts, row barrier weights and rows that the
+/// factorization was given (kept by the caller, not copied into the factorization).
 pub struct Rhs<'a> {
+    pub layouts: &'a [StageLayout; N],
+    pub sigma: &'a [[f64; NR]; N],
     pub gx: &'a [[f64; NX]; N + 1],
     pub gu: &'a [[f64; NU]; N],
     pub w: &'a [[f64; NR]; N],
@@ -173,14 +222,14 @@ impl Kkt {
                 q: [[0.0; NX]; NX],
                 s: [[0.0; NX]; NF],
                 r: [[0.0; NF]; NF],
-                pa: [[0.0; NX]; NX],
+                p: [[0.0; NX]; NX],
                 pb: [[0.0; NF]; NX],
+                t: [[0.0; NX]; NX],
+                chol: [[0.0; NF]; NF],
                 w: [[0.0; NX]; NLAM],
                 wv: [[0.0; NF]; NLAM],
                 ya: [[0.0; NX]; 4],
                 yb: [[0.0; NF]; 4],
-                t36: [[0.0; NX]; NX],
-                tnv: [[0.0; NX]; NF],
             },
             p: [[0.0; NX]; N + 1],
             kff: [[0.0; NF]; N],
@@ -194,21 +243,25 @@ impl Kkt {
     /// Starts a factorization: the terminal Hessian `P_N`, the objective's diagonal `hx_n`.
     pub fn begin(&mut self, friction: FrictionParams, hx_n: &[f64; NX]) {
         self.friction = friction;
-        let p = &mut self.stages[N - 1].p_next;
+        let p = &mut self.scratch.q;
         *p = [[0.0; NX]; NX];
         for i in 0..NX {
             p[i][i] = hx_n[i];
         }
+        pack_upper(NX, p, &mut self.stages[N - 1].p_next);
     }
 
     /// Factors stage `k` (call for `k = N − 1` down to 0, after [`Kkt::begin`]). `hx`, `hu` are the
-    /// objective Hessian's diagonals; `sigma` the rows' barrier weights.
+    /// objective Hessian's diagonals; `sigma` the rows' barrier weights. Of `jac.a` only the bodies'
+    /// diagonal blocks are read (see [`StageFactor::a`]); it is then overwritten with the dense `A'` that
+    /// the factorization's products need (`jac` is the caller's working copy, and saving a block of
+    /// scratch matters here).
     #[allow(clippy::too_many_arguments)]
     pub fn factor_stage(
         &mut self,
         k: usize,
         layout: &StageLayout,
-        jac: &StageJacobians,
+        jac: &mut StageJacobians,
         hx: &[f64; NX],
         hu: &[f64; NU],
         sigma: &[f64; NR],
@@ -217,7 +270,6 @@ impl Kkt {
         let (grad, _) = friction_rows(&self.friction);
         let (head, tail) = self.stages.split_at_mut(k);
         let (st, sc) = (&mut tail[0], &mut self.scratch);
-        st.layout = *layout;
         let nv = layout.nv;
 
         // Wrench elimination.
@@ -251,16 +303,23 @@ impl Kkt {
             for j in 0..NLAM {
                 st.bl[i][j] = jac.b[i][lambda_index(j)];
             }
-            if has_state {
-                st.ap[i] = jac.a[i];
-            }
             for v in 0..nv {
                 st.bp[i][v] = jac.b[i][layout.vidx[v]];
             }
         }
         if has_state {
-            mul_nn(NX, NX, NLAM, &st.bl, &st.tx, &mut st.ap, true);
+            for b in 0..BODIES {
+                let o = state_offset(b);
+                for r in 0..NX_SRB {
+                    st.a[b][r].copy_from_slice(&jac.a[o + r][o..o + NX_SRB]);
+                }
+            }
+            for i in 0..NX {
+                st.ap_row(i, &mut jac.a[i]);
+            }
         }
+        // A' from here on (stage 0: not formed, and not read).
+        let ap = &jac.a;
         mul_nn(NX, nv, NLAM, &st.bl, &st.tv, &mut st.bp, true);
 
         // Stage Hessian: objective, rows, eliminated wrenches, barrier cross terms.
@@ -287,7 +346,6 @@ impl Kkt {
             }
             v0 += 3;
         }
-        st.sigma = *sigma;
         for b in 0..BODIES {
             let w = &mut st.wb[b];
             *w = [[0.0; 8]; 8];
@@ -329,8 +387,10 @@ impl Kkt {
                 yb[i] = [0.0; NF];
                 for j in 0..4 {
                     let wbb = w[4 + i][4 + j];
-                    for (y, a) in ya[i].iter_mut().zip(&st.ap[idx[j]]) {
-                        *y += wbb * a;
+                    if has_state {
+                        for (y, a) in ya[i].iter_mut().zip(&ap[idx[j]]) {
+                            *y += wbb * a;
+                        }
                     }
                     for (y, bv) in yb[i][..nv].iter_mut().zip(&st.bp[idx[j]][..nv]) {
                         *y += wbb * bv;
@@ -349,7 +409,7 @@ impl Kkt {
                     continue;
                 }
                 for c in 0..NX {
-                    let g = st.ap[ri][c];
+                    let g = ap[ri][c];
                     if g != 0.0 {
                         for (q, y) in sc.q[c].iter_mut().zip(&ya[i]) {
                             *q += g * y;
@@ -367,7 +427,7 @@ impl Kkt {
                     sc.q[ri][idx[j]] += w[i][j];
                     let wab = w[i][4 + j];
                     for c in 0..NX {
-                        let t = wab * st.ap[idx[j]][c];
+                        let t = wab * ap[idx[j]][c];
                         sc.q[ri][c] += t;
                         sc.q[c][ri] += t;
                     }
@@ -381,13 +441,14 @@ impl Kkt {
         // Riccati step. P A' and P B' are formed as (A'ᵀP)ᵀ and (B'ᵀP)ᵀ (P is symmetric): the products then
         // skip the zero entries of A' and B' — half of A' (position and attitude rows are sparse) and the
         // position and attitude rows of B' (forward Euler: the input moves only velocities).
-        mul_tn(nv, NX, NX, &st.bp, &st.p_next, &mut sc.tnv, false);
-        transpose_into(nv, NX, &sc.tnv, &mut sc.pb);
+        unpack_symmetric(NX, &st.p_next, &mut sc.p);
+        mul_tn(nv, NX, NX, &st.bp, &sc.p, &mut sc.t, false);
+        transpose_into(nv, NX, &sc.t, &mut sc.pb);
         mul_tn(nv, nv, NX, &st.bp, &sc.pb, &mut sc.r, true);
         if has_state {
-            mul_tn(NX, NX, NX, &st.ap, &st.p_next, &mut sc.t36, false);
-            transpose_into(NX, NX, &sc.t36, &mut sc.pa);
-            mul_tn(nv, NX, NX, &st.bp, &sc.pa, &mut sc.s, true);
+            mul_tn(NX, NX, NX, ap, &sc.p, &mut sc.t, false);
+            transpose_into(NX, NX, &sc.t, &mut sc.p);
+            mul_tn(nv, NX, NX, &st.bp, &sc.p, &mut sc.s, true);
         }
         // Near convergence the barrier weights of active rows reach 1e12 and more; rounding can then cost
         // the reduced Hessian its definiteness. A growing diagonal shift restores it (an inexact Newton
@@ -395,11 +456,11 @@ impl Kkt {
         let dmax = (0..nv).fold(0.0_f64, |m, i| m.max(sc.r[i][i].abs()));
         let mut shift = 0.0;
         loop {
-            st.rchol = sc.r;
+            sc.chol = sc.r;
             for i in 0..nv {
-                st.rchol[i][i] += shift;
+                sc.chol[i][i] += shift;
             }
-            if cholesky(nv, &mut st.rchol) {
+            if cholesky(nv, &mut sc.chol) {
                 break;
             }
             shift = if shift == 0.0 {
@@ -411,29 +472,30 @@ impl Kkt {
                 return Err(KktError::Hessian);
             }
         }
+        pack_lower(nv, &sc.chol, &mut st.rchol);
         if k == 0 {
             return Ok(());
         }
         for v in 0..nv {
             st.k[v] = sc.s[v];
         }
-        cholesky_solve_cols(nv, NX, &st.rchol, &mut st.k);
+        cholesky_solve_cols(nv, NX, &sc.chol, &mut st.k);
         for row in st.k.iter_mut().take(nv) {
             for e in row.iter_mut() {
                 *e = -*e;
             }
         }
-        // P_k = Q + A'ᵀ P A' + Ŝᵀ K, symmetric: only its upper triangle is formed (Q is symmetric by
-        // construction, so its upper triangle is the average of its two halves).
-        let prev_p = &mut head[k - 1].p_next;
+        // P_k = Q + A'ᵀ P A' + Ŝᵀ K, symmetric: only its upper triangle is formed, over Q's (Q is symmetric
+        // by construction, so its upper triangle is the average of its two halves), and packed.
+        let q = &mut sc.q;
         for i in 0..NX {
             for j in i..NX {
-                prev_p[i][j] = 0.5 * (sc.q[i][j] + sc.q[j][i]);
+                q[i][j] = 0.5 * (q[i][j] + q[j][i]);
             }
         }
-        mul_tn_upper(NX, NX, &st.ap, &sc.pa, prev_p);
-        mul_tn_upper(NX, nv, &sc.s, &st.k, prev_p);
-        mirror_upper(NX, prev_p);
+        mul_tn_upper(NX, NX, ap, &sc.p, q);
+        mul_tn_upper(NX, nv, &sc.s, &st.k, q);
+        pack_upper(NX, q, &mut head[k - 1].p_next);
         Ok(())
     }
 
@@ -442,13 +504,13 @@ impl Kkt {
         let (grad, _) = friction_rows(&self.friction);
         self.p[N] = rhs.gx[N];
         for k in (0..N).rev() {
-            let st = &self.stages[k];
-            let nv = st.layout.nv;
+            let (st, layout) = (&self.stages[k], &rhs.layouts[k]);
+            let nv = layout.nv;
             let mut qx = rhs.gx[k];
             let mut qv = [0.0; NF];
             let mut ql = [0.0; NLAM];
             for v in 0..nv {
-                qv[v] = rhs.gu[k][st.layout.vidx[v]];
+                qv[v] = rhs.gu[k][layout.vidx[v]];
             }
             for j in 0..NLAM {
                 ql[j] = rhs.gu[k][lambda_index(j)];
@@ -456,7 +518,7 @@ impl Kkt {
             // Friction rows: −Σ w ∇g.
             let mut v0 = 0;
             for foot in 0..FEET {
-                if !st.layout.active[foot * FRICTION_ROWS] {
+                if !layout.active[foot * FRICTION_ROWS] {
                     continue;
                 }
                 for (r, g) in grad.iter().enumerate() {
@@ -482,11 +544,13 @@ impl Kkt {
             }
             mul_tv(NLAM, NX, &st.tx, &lt, &mut qx, true);
             mul_tv(NLAM, nv, &st.tv, &lt, &mut qv, true);
-            // Barrier rows: [E; G]ᵀ (W m − Σ w [ga; gb]), m = (0, d' at the body's coordinates).
+            // Barrier rows: [E; G]ᵀ (W m − Σ w [ga; gb]), m = (0, d' at the body's coordinates). Their part
+            // at k + 1, y_n, reaches q_x through A'ᵀ together with e below.
+            let mut yn = [0.0; NX];
             for b in 0..BODIES {
                 let idx = planar_indices(b);
                 let mut y = [0.0; 8];
-                for slot in body_slots(&st.layout, b) {
+                for slot in body_slots(layout, b) {
                     let v = row_vector(&rhs.rows[k], slot);
                     for i in 0..8 {
                         y[i] -= rhs.w[k][slot] * v[i];
@@ -500,27 +564,28 @@ impl Kkt {
                 for i in 0..4 {
                     qx[idx[i]] += y[i];
                     let yb = y[4 + i];
-                    for (q, a) in qx.iter_mut().zip(&st.ap[idx[i]]) {
-                        *q += yb * a;
-                    }
+                    yn[idx[i]] = yb;
                     for v in 0..nv {
                         qv[v] += yb * st.bp[idx[i]][v];
                     }
                 }
             }
-            // e = P d' + p; r̂ = q_v + B'ᵀ e; k = −R̂⁻¹ r̂; p_k = q_x + A'ᵀ e + Kᵀ r̂.
+            // e = P d' + p; r̂ = q_v + B'ᵀ e; k = −R̂⁻¹ r̂; p_k = q_x + A'ᵀ (e + y_n) + Kᵀ r̂.
             let mut e = self.p[k + 1];
-            mul_nv(NX, NX, &st.p_next, d, &mut e, true);
+            mul_sym_packed_v(NX, &st.p_next, d, &mut e, true);
             mul_tv(NX, nv, &st.bp, &e, &mut qv, true);
             let rhat = qv;
             let kff = &mut self.kff[k];
             for v in 0..nv {
                 kff[v] = -rhat[v];
             }
-            cholesky_solve(nv, &st.rchol, kff);
+            cholesky_solve_packed(nv, &st.rchol, kff);
             if k > 0 {
                 let mut pk = qx;
-                mul_tv(NX, NX, &st.ap, &e, &mut pk, true);
+                for (y, e) in yn.iter_mut().zip(&e) {
+                    *y += e;
+                }
+                st.ap_t_mul(&yn, &mut pk);
                 mul_tv(nv, NX, &st.k, &rhat, &mut pk, true);
                 self.p[k] = pk;
             }
@@ -528,8 +593,8 @@ impl Kkt {
         // Forward rollout and multipliers.
         step.dx[0] = [0.0; NX];
         for k in 0..N {
-            let st = &self.stages[k];
-            let nv = st.layout.nv;
+            let (st, layout) = (&self.stages[k], &rhs.layouts[k]);
+            let nv = layout.nv;
             let mut dv = self.kff[k];
             if k > 0 {
                 mul_nv(nv, NX, &st.k, &step.dx[k], &mut dv, true);
@@ -538,13 +603,15 @@ impl Kkt {
             mul_nv(NLAM, NX, &st.tx, &step.dx[k], &mut dl, true);
             mul_nv(NLAM, nv, &st.tv, &dv, &mut dl, true);
             let mut xn = self.dprime[k];
-            mul_nv(NX, NX, &st.ap, &step.dx[k], &mut xn, true);
+            if k > 0 {
+                st.ap_mul(&step.dx[k], &mut xn);
+            }
             mul_nv(NX, nv, &st.bp, &dv, &mut xn, true);
             step.dx[k + 1] = xn;
             let du = &mut step.du[k];
             *du = [0.0; NU];
             for v in 0..nv {
-                du[st.layout.vidx[v]] = dv[v];
+                du[layout.vidx[v]] = dv[v];
             }
             for j in 0..NLAM {
                 du[lambda_index(j)] = dl[j];
@@ -553,18 +620,18 @@ impl Kkt {
             // which the stage form moved into stage k, returns to the dynamics multiplier
             // (z⁺ = w − σ Δ is the row's new dual).
             let mut nu = self.p[k + 1];
-            mul_nv(NX, NX, &st.p_next, &step.dx[k + 1], &mut nu, true);
+            mul_sym_packed_v(NX, &st.p_next, &step.dx[k + 1], &mut nu, true);
             for e in nu.iter_mut() {
                 *e = -*e;
             }
             for b in 0..BODIES {
                 let idx = planar_indices(b);
-                for slot in body_slots(&st.layout, b) {
+                for slot in body_slots(layout, b) {
                     let v = row_vector(&rhs.rows[k], slot);
                     let delta: f64 = (0..4)
                         .map(|i| v[i] * step.dx[k][idx[i]] + v[4 + i] * step.dx[k + 1][idx[i]])
                         .sum();
-                    let zplus = rhs.w[k][slot] - st.sigma[slot] * delta;
+                    let zplus = rhs.w[k][slot] - rhs.sigma[k][slot] * delta;
                     for i in 0..4 {
                         nu[idx[i]] += zplus * v[4 + i];
                     }

@@ -12,7 +12,9 @@ use crate::team::{NU, NX};
 
 const N: usize = HORIZON;
 
-/// A problem's constraint functions linearized at `point` (large: keep it off the stack).
+/// A problem's constraint functions linearized at `point` (large: keep it off the stack). Build it with
+/// [`QpLinearization::linearize`]: the factorization relies on each stage's `a` being block diagonal per
+/// body (each body's dynamics depends on its own state), which the model's Jacobians are.
 #[derive(Clone)]
 pub struct QpLinearization {
     pub point: Trajectory,
@@ -33,7 +35,6 @@ impl QpLinearization {
     /// Linearizes `problem` at `point`, in place.
     pub fn linearize(&mut self, problem: &Problem, point: &Trajectory) {
         self.point = point.clone();
-        let mut scratch = [[0.0; NX + NU]; NX + crate::coupling::NPHI];
         for k in 0..N {
             let layout = StageLayout::new(&problem.stages[k], problem.obstacles.len());
             stage::jacobians(
@@ -42,7 +43,6 @@ impl QpLinearization {
                 &point.x[k],
                 &point.u[k],
                 true,
-                &mut scratch,
                 &mut self.stages[k],
             );
             stage::rows(

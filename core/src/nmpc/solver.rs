@@ -126,16 +126,33 @@ pub struct Relaxation {
     pub amount: f64,
 }
 
+/// The primal variables of an iterate: all that the line search moves (the multipliers move only once a
+/// step is accepted), so the trial point is one of these rather than a whole [`Iterate`].
+#[derive(Clone, Copy)]
+struct Primal {
+    x: [[f64; NX]; N + 1],
+    u: [[f64; NU]; N],
+    /// Slacks of the rows `g ≥ 0` (`g + r − s = 0` for barrier rows).
+    s: [[f64; NR]; N],
+    /// Barrier relaxations `r ≥ 0`.
+    r: [[f64; NRB]; N],
+}
+
+impl Primal {
+    const ZERO: Primal = Primal {
+        x: [[0.0; NX]; N + 1],
+        u: [[0.0; NU]; N],
+        s: [[0.0; NR]; N],
+        r: [[0.0; NRB]; N],
+    };
+}
+
 /// The primal-dual iterate.
 #[derive(Clone, Copy)]
 struct Iterate {
-    x: [[f64; NX]; N + 1],
-    u: [[f64; NU]; N],
-    /// Slacks of the rows `g ≥ 0` (`g + r − s = 0` for barrier rows) and their duals.
-    s: [[f64; NR]; N],
+    primal: Primal,
+    /// Duals of the slacks and of the relaxations.
     z: [[f64; NR]; N],
-    /// Barrier relaxations `r ≥ 0` and their duals.
-    r: [[f64; NRB]; N],
     zr: [[f64; NRB]; N],
     nu: [[f64; NX]; N + 1],
     mu: [[f64; NPHI]; N],
@@ -143,11 +160,8 @@ struct Iterate {
 
 impl Iterate {
     const ZERO: Iterate = Iterate {
-        x: [[0.0; NX]; N + 1],
-        u: [[0.0; NU]; N],
-        s: [[0.0; NR]; N],
+        primal: Primal::ZERO,
         z: [[0.0; NR]; N],
-        r: [[0.0; NRB]; N],
         zr: [[0.0; NRB]; N],
         nu: [[0.0; NX]; N + 1],
         mu: [[0.0; NPHI]; N],
@@ -172,6 +186,28 @@ impl RowStep {
     };
 }
 
+/// Mehrotra's second-order terms from the predictor step, `ds·dz` per row and `dr·dz_r` per relaxation: all
+/// that the corrector needs of it.
+#[derive(Clone, Copy)]
+struct SecondOrder {
+    sz: [[f64; NR]; N],
+    rzr: [[f64; NRB]; N],
+}
+
+impl SecondOrder {
+    const ZERO: SecondOrder = SecondOrder {
+        sz: [[0.0; NR]; N],
+        rzr: [[0.0; NRB]; N],
+    };
+
+    fn of(step: &RowStep) -> Self {
+        SecondOrder {
+            sz: core::array::from_fn(|k| core::array::from_fn(|i| step.ds[k][i] * step.dz[k][i])),
+            rzr: core::array::from_fn(|k| core::array::from_fn(|j| step.dr[k][j] * step.dzr[k][j])),
+        }
+    }
+}
+
 /// The solver and its whole workspace. Create it once (it is large: keep it in a `static` or on the heap
 /// of the host) and call [`Nmpc::solve`] every cycle.
 pub struct Nmpc {
@@ -180,18 +216,18 @@ pub struct Nmpc {
     pub trace: Option<fn(&IterationLog)>,
     last_alpha: (f64, f64),
     it: Iterate,
-    trial: Iterate,
+    trial: Primal,
     layouts: [StageLayout; N],
     vals: [StageValues; N],
     rows: [StageRows; N],
     trial_vals: [StageValues; N],
-    trial_rows: [StageRows; N],
+    /// Row values at the trial point (the line search needs no gradients).
+    trial_g: [[f64; NR]; N],
     jac: StageJacobians,
-    jac_scratch: [[f64; NX + NU]; NX + NPHI],
     kkt: Kkt,
     step: Step,
     rstep: RowStep,
-    aff: RowStep,
+    aff: SecondOrder,
     gx: [[f64; NX]; N + 1],
     gu: [[f64; NU]; N],
     sigma: [[f64; NR]; N],
@@ -234,7 +270,7 @@ impl Nmpc {
             trace: None,
             last_alpha: (0.0, 0.0),
             it: Iterate::ZERO,
-            trial: Iterate::ZERO,
+            trial: Primal::ZERO,
             layouts: [StageLayout {
                 vidx: [0; super::layout::NF],
                 nv: 0,
@@ -249,13 +285,12 @@ impl Nmpc {
                 f: [0.0; NX],
                 c: [0.0; NPHI],
             }; N],
-            trial_rows: [StageRows::ZERO; N],
+            trial_g: [[0.0; NR]; N],
             jac: StageJacobians::ZERO,
-            jac_scratch: [[0.0; NX + NU]; NX + NPHI],
             kkt: Kkt::new(),
             step: Step::ZERO,
             rstep: RowStep::ZERO,
-            aff: RowStep::ZERO,
+            aff: SecondOrder::ZERO,
             gx: [[0.0; NX]; N + 1],
             gu: [[0.0; NU]; N],
             sigma: [[0.0; NR]; N],
@@ -274,8 +309,8 @@ impl Nmpc {
     /// The current plan (after a solve: its result).
     pub fn trajectory(&self) -> Trajectory {
         Trajectory {
-            x: self.it.x,
-            u: self.it.u,
+            x: self.it.primal.x,
+            u: self.it.primal.u,
         }
     }
 
@@ -283,8 +318,8 @@ impl Nmpc {
     /// start from with [`Start::Previous`]; duals start afresh.
     pub fn set_trajectory(&mut self, problem: &Problem, traj: &Trajectory) {
         self.layouts = StageLayout::all(problem);
-        self.it.x = traj.x;
-        self.it.u = traj.u;
+        self.it.primal.x = traj.x;
+        self.it.primal.u = traj.u;
         self.prev_contact = core::array::from_fn(|k| problem.stages[k].contact);
         // Duals start afresh (zero marks them unset for `init_rows`).
         self.it.z = [[0.0; NR]; N];
@@ -452,16 +487,16 @@ impl Nmpc {
         let m = &problem.model;
         let weight = m.team.gravity * (2.0 * m.team.robot.mass + m.team.payload.mass);
         for k in 0..=N {
-            self.it.x[k] = problem.x0;
+            self.it.primal.x[k] = problem.x0;
         }
         for k in 0..N {
             let stance = &problem.stages[k].contact;
             let n = stance.iter().flatten().filter(|c| **c).count().max(1);
-            self.it.u[k] = [0.0; NU];
+            self.it.primal.u[k] = [0.0; NU];
             for i in 0..ROBOTS {
                 for leg in 0..LEGS {
                     if stance[i][leg] {
-                        self.it.u[k][grf_offset(i, leg) + 2] =
+                        self.it.primal.u[k][grf_offset(i, leg) + 2] =
                             (weight / n as f64).min(0.9 * m.friction.fz_max);
                     }
                 }
@@ -473,23 +508,23 @@ impl Nmpc {
 
     /// Warm start from the stored solution without shifting; swing forces of the new schedule zeroed.
     fn reuse(&mut self, problem: &Problem) {
-        self.it.x[0] = problem.x0;
+        self.it.primal.x[0] = problem.x0;
         self.fix_contacts(problem);
     }
 
     /// Warm start from the stored solution shifted one stage; the new last stage repeats the old last.
     fn shift(&mut self, problem: &Problem) {
         let it = &mut self.it;
-        it.x.copy_within(1.., 0);
-        it.u.copy_within(1.., 0);
-        it.s.copy_within(1.., 0);
+        it.primal.x.copy_within(1.., 0);
+        it.primal.u.copy_within(1.., 0);
+        it.primal.s.copy_within(1.., 0);
         it.z.copy_within(1.., 0);
-        it.r.copy_within(1.., 0);
+        it.primal.r.copy_within(1.., 0);
         it.zr.copy_within(1.., 0);
         it.nu.copy_within(1.., 0);
         it.mu.copy_within(1.., 0);
         self.prev_contact.copy_within(1.., 0);
-        it.x[0] = problem.x0;
+        it.primal.x[0] = problem.x0;
         self.fix_contacts(problem);
     }
 
@@ -500,7 +535,7 @@ impl Nmpc {
         for k in 0..N {
             let new = &problem.stages[k].contact;
             let old = self.prev_contact[k];
-            let u = &mut self.it.u[k];
+            let u = &mut self.it.primal.u[k];
             let before = *u;
             for i in 0..ROBOTS {
                 for leg in 0..LEGS {
@@ -537,10 +572,10 @@ impl Nmpc {
                 let (g, active) = (self.rows[k].g[slot], self.layouts[k].active[slot]);
                 let it = &mut self.it;
                 if !active {
-                    it.s[k][slot] = 1.0;
+                    it.primal.s[k][slot] = 1.0;
                     it.z[k][slot] = 0.0;
                     if slot >= NRF {
-                        it.r[k][slot - NRF] = 1.0;
+                        it.primal.r[k][slot - NRF] = 1.0;
                         it.zr[k][slot - NRF] = 0.0;
                     }
                     continue;
@@ -548,11 +583,11 @@ impl Nmpc {
                 let fresh = cold || it.z[k][slot] <= 0.0 || (slot >= NRF && it.zr[k][slot - NRF] <= 0.0);
                 if slot < NRF {
                     if fresh {
-                        it.s[k][slot] = g.max(S_MIN);
-                        it.z[k][slot] = MU0 / it.s[k][slot];
+                        it.primal.s[k][slot] = g.max(S_MIN);
+                        it.z[k][slot] = MU0 / it.primal.s[k][slot];
                     } else {
-                        it.s[k][slot] = g.max(0.0);
-                        lift_pair(&mut it.s[k][slot], &mut it.z[k][slot], MU_WARM);
+                        it.primal.s[k][slot] = g.max(0.0);
+                        lift_pair(&mut it.primal.s[k][slot], &mut it.z[k][slot], MU_WARM);
                     }
                     continue;
                 }
@@ -563,14 +598,14 @@ impl Nmpc {
                 let j = slot - NRF;
                 if fresh {
                     let (s, r) = central_relaxed_pair(g, MU0, rho);
-                    it.s[k][slot] = s;
+                    it.primal.s[k][slot] = s;
                     it.z[k][slot] = MU0 / s;
-                    it.r[k][j] = r;
+                    it.primal.r[k][j] = r;
                     it.zr[k][j] = MU0 / r;
                 } else {
-                    lift_pair(&mut it.r[k][j], &mut it.zr[k][j], MU_WARM);
-                    it.s[k][slot] = (g + it.r[k][j]).max(0.0);
-                    lift_pair(&mut it.s[k][slot], &mut it.z[k][slot], MU_WARM);
+                    lift_pair(&mut it.primal.r[k][j], &mut it.zr[k][j], MU_WARM);
+                    it.primal.s[k][slot] = (g + it.primal.r[k][j]).max(0.0);
+                    lift_pair(&mut it.primal.s[k][slot], &mut it.z[k][slot], MU_WARM);
                 }
             }
         }
@@ -610,34 +645,28 @@ impl Nmpc {
         for k in 0..=N {
             let factor = if k == N { w.terminal_factor } else { 1.0 };
             for i in 0..NX {
-                self.gx[k][i] = scale * 2.0 * factor * w.q[i % 12] * (self.it.x[k][i] - problem.xref[k][i]);
+                self.gx[k][i] =
+                    scale * 2.0 * factor * w.q[i % 12] * (self.it.primal.x[k][i] - problem.xref[k][i]);
             }
         }
         for k in 0..N {
             for i in 0..NU {
-                self.gu[k][i] = scale * 2.0 * r[i] * self.it.u[k][i];
+                self.gu[k][i] = scale * 2.0 * r[i] * self.it.primal.u[k][i];
             }
         }
     }
 
-    /// Values of dynamics, coupling and rows at the iterate (or at the trial point).
+    /// Values of dynamics, coupling and rows at the iterate, or at the trial point (where the line search
+    /// needs only the rows' values: their gradients are formed and dropped, not stored).
     fn evaluate_into(&mut self, problem: &Problem, trial: bool, lin: Option<&QpLinearization>) {
-        let (it, vals, rows) = if trial {
-            (&self.trial, &mut self.trial_vals, &mut self.trial_rows)
-        } else {
-            (&self.it, &mut self.vals, &mut self.rows)
-        };
         for k in 0..N {
-            let (x, u, xn) = (&it.x[k], &it.u[k], &it.x[k + 1]);
-            match lin {
-                None => {
-                    vals[k] = stage::values(&problem.model, &problem.stages[k], x, u);
-                    stage::rows(problem, &self.layouts[k], x, u, xn, &mut rows[k]);
-                }
-                Some(l) => {
-                    vals[k] = l.values(k, x, u);
-                    l.rows(problem, &self.layouts[k], k, x, u, xn, &mut rows[k]);
-                }
+            let layout = &self.layouts[k];
+            if trial {
+                let mut rows = StageRows::ZERO;
+                self.trial_vals[k] = evaluate_stage(problem, lin, layout, &self.trial, k, &mut rows);
+                self.trial_g[k] = rows.g;
+            } else {
+                self.vals[k] = evaluate_stage(problem, lin, layout, &self.it.primal, k, &mut self.rows[k]);
             }
         }
     }
@@ -647,7 +676,7 @@ impl Nmpc {
         self.gradients(problem, self.obj_scale);
         for k in 0..N {
             for i in 0..NX {
-                self.defect[k][i] = self.vals[k].f[i] - self.it.x[k + 1][i];
+                self.defect[k][i] = self.vals[k].f[i] - self.it.primal.x[k + 1][i];
             }
             self.coupling[k] = self.vals[k].c;
         }
@@ -703,10 +732,9 @@ impl Nmpc {
                 None => stage::jacobians(
                     m,
                     &problem.stages[k],
-                    &self.it.x[k],
-                    &self.it.u[k],
+                    &self.it.primal.x[k],
+                    &self.it.primal.u[k],
                     k > 0,
-                    &mut self.jac_scratch,
                     &mut self.jac,
                 ),
                 Some(l) => self.jac = l.stages[k],
@@ -772,7 +800,7 @@ impl Nmpc {
                 dual = rx.iter().fold(dual, |a, v| a.max(v.abs()));
             }
             self.kkt
-                .factor_stage(k, lay, jac, &hx, &hu, &self.sigma[k], &self.rows[k])?;
+                .factor_stage(k, lay, &mut self.jac, &hx, &hu, &self.sigma[k], &self.rows[k])?;
         }
         // Relaxation stationarity ρ − z − z_r, and the primal residuals.
         let mut primal = 0.0_f64;
@@ -786,14 +814,14 @@ impl Nmpc {
                 if !self.layouts[k].active[slot] {
                     continue;
                 }
-                let mut e = self.rows[k].g[slot] - self.it.s[k][slot];
-                compl += self.it.s[k][slot] * self.it.z[k][slot];
+                let mut e = self.rows[k].g[slot] - self.it.primal.s[k][slot];
+                compl += self.it.primal.s[k][slot] * self.it.z[k][slot];
                 count += 1;
                 if slot >= NRF {
                     let j = slot - NRF;
-                    e += self.it.r[k][j];
+                    e += self.it.primal.r[k][j];
                     dual = dual.max((self.penalty - self.it.z[k][slot] - self.it.zr[k][j]).abs());
-                    compl += self.it.r[k][j] * self.it.zr[k][j];
+                    compl += self.it.primal.r[k][j] * self.it.zr[k][j];
                     count += 1;
                 }
                 primal = primal.max(e.abs());
@@ -808,10 +836,10 @@ impl Nmpc {
         for k in 0..N {
             for slot in 0..NR {
                 if self.layouts[k].active[slot] {
-                    c += self.it.s[k][slot] * self.it.z[k][slot];
+                    c += self.it.primal.s[k][slot] * self.it.z[k][slot];
                     n += 1;
                     if slot >= NRF {
-                        c += self.it.r[k][slot - NRF] * self.it.zr[k][slot - NRF];
+                        c += self.it.primal.r[k][slot - NRF] * self.it.zr[k][slot - NRF];
                         n += 1;
                     }
                 }
@@ -820,9 +848,9 @@ impl Nmpc {
         (c, n)
     }
 
-    /// Right-hand side for a barrier target `target` with (corrector) second-order terms from `aff`
-    /// (`None` for the predictor): fills `w = z − γ` and returns nothing; `γ` is recomputed in
-    /// [`Nmpc::row_steps`] from the same formula.
+    /// Right-hand side for a barrier target `target`, with the predictor's second-order terms `aff` when
+    /// `corr` (the corrector): fills `w = z − γ`; `γ` is recomputed in [`Nmpc::row_steps`] from the same
+    /// formula.
     fn row_rhs(&mut self, target: f64, corr: bool) {
         for k in 0..N {
             for slot in 0..NR {
@@ -839,20 +867,20 @@ impl Nmpc {
     /// `corr`.
     fn row_newton(&self, k: usize, slot: usize, target: f64, corr: bool) -> RowNewton {
         let it = &self.it;
-        let (s, z) = (it.s[k][slot], it.z[k][slot]);
+        let (s, z) = (it.primal.s[k][slot], it.z[k][slot]);
         let mut rc1 = s * z - target;
         if corr {
-            rc1 += self.aff.ds[k][slot] * self.aff.dz[k][slot];
+            rc1 += self.aff.sz[k][slot];
         }
         let e = self.rows[k].g[slot] - s;
         if slot < NRF {
             return RowNewton::new(s, z, e, rc1, None);
         }
         let j = slot - NRF;
-        let (r, zr) = (it.r[k][j], it.zr[k][j]);
+        let (r, zr) = (it.primal.r[k][j], it.zr[k][j]);
         let mut rc2 = r * zr - target;
         if corr {
-            rc2 += self.aff.dr[k][j] * self.aff.dzr[k][j];
+            rc2 += self.aff.rzr[k][j];
         }
         RowNewton::new(
             s,
@@ -907,6 +935,8 @@ impl Nmpc {
 
     fn solve_rhs(&mut self) {
         let rhs = Rhs {
+            layouts: &self.layouts,
+            sigma: &self.sigma,
             gx: &self.gx,
             gu: &self.gu,
             w: &self.w,
@@ -924,13 +954,13 @@ impl Nmpc {
             let act = |slot: &usize| self.layouts[k].active[*slot];
             let sl = (0..NR).filter(act);
             ap = ap.min(max_step(
-                sl.clone().map(|i| (&self.it.s[k][i], &rs.ds[k][i])),
+                sl.clone().map(|i| (&self.it.primal.s[k][i], &rs.ds[k][i])),
                 tau,
             ));
             ad = ad.min(max_step(sl.map(|i| (&self.it.z[k][i], &rs.dz[k][i])), tau));
             let bl = (0..NRB).filter(|j| self.layouts[k].active[NRF + j]);
             ap = ap.min(max_step(
-                bl.clone().map(|j| (&self.it.r[k][j], &rs.dr[k][j])),
+                bl.clone().map(|j| (&self.it.primal.r[k][j], &rs.dr[k][j])),
                 tau,
             ));
             ad = ad.min(max_step(bl.map(|j| (&self.it.zr[k][j], &rs.dzr[k][j])), tau));
@@ -952,12 +982,12 @@ impl Nmpc {
         for k in 0..N {
             for slot in 0..NR {
                 if self.layouts[k].active[slot] {
-                    caff += (self.it.s[k][slot] + ap * aff.ds[k][slot])
+                    caff += (self.it.primal.s[k][slot] + ap * aff.ds[k][slot])
                         * (self.it.z[k][slot] + ad * aff.dz[k][slot]);
                     if slot >= NRF {
                         let j = slot - NRF;
-                        caff +=
-                            (self.it.r[k][j] + ap * aff.dr[k][j]) * (self.it.zr[k][j] + ad * aff.dzr[k][j]);
+                        caff += (self.it.primal.r[k][j] + ap * aff.dr[k][j])
+                            * (self.it.zr[k][j] + ad * aff.dzr[k][j]);
                     }
                 }
             }
@@ -969,7 +999,7 @@ impl Nmpc {
             0.0
         };
         let target = (sigma * mu).max(target_floor.min(mu));
-        self.aff = aff;
+        self.aff = SecondOrder::of(&aff);
         // Corrector.
         self.row_rhs(target, true);
         self.solve_rhs();
@@ -1002,11 +1032,11 @@ impl Nmpc {
             }
             for slot in 0..NR {
                 if self.layouts[k].active[slot] {
-                    dphi -= target * self.rstep.ds[k][slot] / self.it.s[k][slot];
+                    dphi -= target * self.rstep.ds[k][slot] / self.it.primal.s[k][slot];
                     if slot >= NRF {
                         let j = slot - NRF;
                         dphi += self.penalty * self.rstep.dr[k][j]
-                            - target * self.rstep.dr[k][j] / self.it.r[k][j];
+                            - target * self.rstep.dr[k][j] / self.it.primal.r[k][j];
                     }
                 }
             }
@@ -1035,10 +1065,7 @@ impl Nmpc {
         let beta = adual;
         self.last_alpha = (alpha, adual);
         let it = &mut self.it;
-        it.x = self.trial.x;
-        it.u = self.trial.u;
-        it.s = self.trial.s;
-        it.r = self.trial.r;
+        it.primal = self.trial;
         for k in 0..N {
             for slot in 0..NR {
                 if self.layouts[k].active[slot] {
@@ -1069,29 +1096,30 @@ impl Nmpc {
         let (it, t) = (&self.it, &mut self.trial);
         for k in 0..=N {
             for i in 0..NX {
-                t.x[k][i] = it.x[k][i] + alpha * self.step.dx[k][i];
+                t.x[k][i] = it.primal.x[k][i] + alpha * self.step.dx[k][i];
             }
         }
         for k in 0..N {
             for i in 0..NU {
-                t.u[k][i] = it.u[k][i] + alpha * self.step.du[k][i];
+                t.u[k][i] = it.primal.u[k][i] + alpha * self.step.du[k][i];
             }
             for slot in 0..NR {
-                t.s[k][slot] = it.s[k][slot] + alpha * self.rstep.ds[k][slot];
+                t.s[k][slot] = it.primal.s[k][slot] + alpha * self.rstep.ds[k][slot];
             }
             for j in 0..NRB {
-                t.r[k][j] = it.r[k][j] + alpha * self.rstep.dr[k][j];
+                t.r[k][j] = it.primal.r[k][j] + alpha * self.rstep.dr[k][j];
             }
         }
     }
 
     /// `‖F − x⁺‖₁ + ‖c‖₁ + ‖g (+ r) − s‖₁` at the iterate or the trial point.
     fn violation_l1(&self, trial: bool) -> f64 {
-        let (it, vals, rows) = if trial {
-            (&self.trial, &self.trial_vals, &self.trial_rows)
+        let (it, vals) = if trial {
+            (&self.trial, &self.trial_vals)
         } else {
-            (&self.it, &self.vals, &self.rows)
+            (&self.it.primal, &self.vals)
         };
+        let g = |k: usize| if trial { &self.trial_g[k] } else { &self.rows[k].g };
         let mut v = 0.0;
         for k in 0..N {
             for i in 0..NX {
@@ -1100,7 +1128,7 @@ impl Nmpc {
             v += vals[k].c.iter().map(|c| c.abs()).sum::<f64>();
             for slot in 0..NR {
                 if self.layouts[k].active[slot] {
-                    let mut e = rows[k].g[slot] - it.s[k][slot];
+                    let mut e = g(k)[slot] - it.s[k][slot];
                     if slot >= NRF {
                         e += it.r[k][slot - NRF];
                     }
@@ -1112,7 +1140,7 @@ impl Nmpc {
     }
 
     fn merit(&self, problem: &Problem, target: f64, trial: bool) -> f64 {
-        let it = if trial { &self.trial } else { &self.it };
+        let it = if trial { &self.trial } else { &self.it.primal };
         let traj = Trajectory { x: it.x, u: it.u };
         let mut phi = self.obj_scale * crate::eval::evaluate_cost(problem, &traj).total();
         for k in 0..N {
@@ -1133,6 +1161,29 @@ impl Nmpc {
     fn max_violation(&self, problem: &Problem) -> f64 {
         let e = crate::eval::evaluate(problem, &self.trajectory());
         e.violations.max()
+    }
+}
+
+/// Values of stage `k`'s dynamics and coupling rows at `pt`, and its inequality rows into `rows`: the NLP's
+/// own functions, or their frozen versions in QP mode.
+fn evaluate_stage(
+    problem: &Problem,
+    lin: Option<&QpLinearization>,
+    layout: &StageLayout,
+    pt: &Primal,
+    k: usize,
+    rows: &mut StageRows,
+) -> StageValues {
+    let (x, u, xn) = (&pt.x[k], &pt.u[k], &pt.x[k + 1]);
+    match lin {
+        None => {
+            stage::rows(problem, layout, x, u, xn, rows);
+            stage::values(&problem.model, &problem.stages[k], x, u)
+        }
+        Some(l) => {
+            l.rows(problem, layout, k, x, u, xn, rows);
+            l.values(k, x, u)
+        }
     }
 }
 
@@ -1261,5 +1312,17 @@ fn subtract_row_gradients(r: &mut [f64; NX], layout: &StageLayout, z: &[f64; NR]
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The workspace is meant to fit a microcontroller's RAM beside a stack: keep it within 512 KiB
+    /// (checked when the tests are built).
+    #[test]
+    fn workspace_fits_512_kib() {
+        const { assert!(WORKSPACE_BYTES <= 512 * 1024) }
     }
 }

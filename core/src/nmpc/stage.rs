@@ -4,7 +4,7 @@ use super::layout::{barrier_row, StageLayout, FEET, FRICTION_ROWS, NR, NRF};
 use crate::barrier::{CbfParams, BODIES};
 use crate::coupling::NPHI_ROBOT;
 use crate::coupling::{self, NPHI};
-use crate::dual::{jacobian, Dual};
+use crate::dual::{jacobian_into, Dual};
 use crate::friction::FrictionParams;
 use crate::problem::{ModelParams, Problem};
 use crate::rotation::rotation;
@@ -94,46 +94,41 @@ pub fn jacobians(
     x: &[f64; NX],
     u: &[f64; NU],
     with_state: bool,
-    scratch: &mut [[f64; NZ]; NOUT],
     out: &mut StageJacobians,
 ) {
     if m.team.integrator == Integrator::Euler {
         jacobians_euler(m, stance, x, u, with_state, out);
     } else {
-        jacobians_dual(m, stance, x, u, scratch, out);
+        jacobians_dual(m, stance, x, u, out);
     }
 }
 
-/// Values and Jacobians through dual numbers over all of `(x, u)`, written into `out` (a large block: kept
-/// by the caller).
+/// Values and Jacobians through dual numbers over all of `(x, u)`, written into `out`. The passes' columns
+/// go straight into the four blocks: no `(x, u)`-wide Jacobian block is kept besides them.
 pub fn jacobians_dual(
     m: &ModelParams,
     stance: &Stance,
     x: &[f64; NX],
     u: &[f64; NU],
-    scratch: &mut [[f64; NZ]; NOUT],
     out: &mut StageJacobians,
 ) {
     let z: [f64; NZ] = core::array::from_fn(|i| if i < NX { x[i] } else { u[i - NX] });
-    let vals = jacobian(
+    let vals: [f64; NOUT] = jacobian_into(
         |zd: &[Dual<DIRS>; NZ]| {
             let xd: [Dual<DIRS>; NX] = core::array::from_fn(|i| zd[i]);
             let ud: [Dual<DIRS>; NU] = core::array::from_fn(|i| zd[NX + i]);
             stage_functions(m, stance, &xd, &ud)
         },
         &z,
-        scratch,
+        |o, i, d| match (o < NX, i < NX) {
+            (true, true) => out.a[o][i] = d,
+            (true, false) => out.b[o][i - NX] = d,
+            (false, true) => out.cx[o - NX][i] = d,
+            (false, false) => out.cu[o - NX][i - NX] = d,
+        },
     );
-    for i in 0..NX {
-        out.values.f[i] = vals[i];
-        out.a[i].copy_from_slice(&scratch[i][..NX]);
-        out.b[i].copy_from_slice(&scratch[i][NX..]);
-    }
-    for i in 0..NPHI {
-        out.values.c[i] = vals[NX + i];
-        out.cx[i].copy_from_slice(&scratch[NX + i][..NX]);
-        out.cu[i].copy_from_slice(&scratch[NX + i][NX..]);
-    }
+    out.values.f = core::array::from_fn(|i| vals[i]);
+    out.values.c = core::array::from_fn(|i| vals[NX + i]);
 }
 
 /// One body's 12 states as dual numbers: seeded (`var`) or constant.
@@ -415,6 +410,7 @@ mod tests {
     use crate::barrier::psi2;
     use crate::cost::Weights;
     use crate::coupling::Baumgarte;
+    use crate::dual::jacobian;
     use proptest::prelude::*;
 
     fn model(kp: f64, kd: f64) -> ModelParams {
@@ -472,9 +468,8 @@ mod tests {
             }
             let mut fast = Box::new(StageJacobians::ZERO);
             let mut slow = Box::new(StageJacobians::ZERO);
-            let mut scratch = Box::new([[0.0; NZ]; NOUT]);
             jacobians_euler(&m, &stance, &x, &u, true, &mut fast);
-            jacobians_dual(&m, &stance, &x, &u, &mut scratch, &mut slow);
+            jacobians_dual(&m, &stance, &x, &u, &mut slow);
             let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + a.abs().max(b.abs()));
             for i in 0..NX {
                 prop_assert!(close(fast.values.f[i], slow.values.f[i]));
@@ -487,6 +482,33 @@ mod tests {
                 for j in 0..NU { prop_assert!(close(fast.cu[i][j], slow.cu[i][j]), "Cu[{}][{}] {} vs {}", i, j, fast.cu[i][j], slow.cu[i][j]); }
             }
         }
+    }
+
+    /// The factorization keeps only the bodies' diagonal blocks of `∂F/∂x` (see `kkt::StageFactor::a`):
+    /// under RK4 too, a body's next state does not depend on the other bodies' states at all.
+    #[test]
+    fn state_jacobian_is_block_diagonal_under_rk4() {
+        let mut m = model(3.0, 1.5);
+        m.team.integrator = Integrator::Rk4;
+        let x: [f64; NX] = core::array::from_fn(|i| libm::sin(1.0 + i as f64));
+        let u: [f64; NU] = core::array::from_fn(|i| 40.0 * libm::cos(2.0 * i as f64));
+        let mut stance = Stance {
+            contact: [[true, false, true, true], [false, true, true, true]],
+            feet: [[[0.0; 3]; LEGS]; ROBOTS],
+        };
+        for f in 0..8 {
+            stance.feet[f / 4][f % 4] = [0.3 * libm::sin(f as f64), 0.2 * libm::cos(f as f64), 0.0];
+        }
+        let mut jac = Box::new(StageJacobians::ZERO);
+        jacobians_dual(&m, &stance, &x, &u, &mut jac);
+        for i in 0..NX {
+            for j in 0..NX {
+                if i / NX_SRB != j / NX_SRB {
+                    assert_eq!(jac.a[i][j], 0.0, "A[{i}][{j}]");
+                }
+            }
+        }
+        assert!(jac.a[0][6] != 0.0 && jac.a[24][30] != 0.0);
     }
 
     #[test]
