@@ -17,6 +17,16 @@ fn tandem_sim(args: &[&str]) -> std::process::Output {
         .expect("run tandem-sim")
 }
 
+/// `tandem-sim eval INSTANCE --solution SOLUTION`.
+fn eval(instance: &Path, solution: &Path) -> std::process::Output {
+    tandem_sim(&[
+        "eval",
+        instance.to_str().unwrap(),
+        "--solution",
+        solution.to_str().unwrap(),
+    ])
+}
+
 fn read_json(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -102,12 +112,7 @@ fn eval_error(mutate: impl FnOnce(&mut Value)) -> String {
     let path = dir.path().join("bad.json");
     std::fs::write(&path, inst.to_string()).unwrap();
     let sol = data("standstill.result.json");
-    let run = tandem_sim(&[
-        "eval",
-        path.to_str().unwrap(),
-        "--solution",
-        sol.to_str().unwrap(),
-    ]);
+    let run = eval(&path, &sol);
     assert!(!run.status.success(), "a broken instance was accepted");
     String::from_utf8_lossy(&run.stderr).into_owned()
 }
@@ -191,12 +196,7 @@ fn bare_nan_tokens_are_refused() {
     let path = dir.path().join("nan.json");
     std::fs::write(&path, broken).unwrap();
     let sol = data("standstill.result.json");
-    let run = tandem_sim(&[
-        "eval",
-        path.to_str().unwrap(),
-        "--solution",
-        sol.to_str().unwrap(),
-    ]);
+    let run = eval(&path, &sol);
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(
@@ -213,12 +213,7 @@ fn bad_solutions_are_refused_naming_the_field() {
     let path = dir.path().join("sol.json");
     std::fs::write(&path, sol.to_string()).unwrap();
     let inst = data("standstill.json");
-    let run = tandem_sim(&[
-        "eval",
-        inst.to_str().unwrap(),
-        "--solution",
-        path.to_str().unwrap(),
-    ]);
+    let run = eval(&inst, &path);
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("u[2]") && err.contains("34"), "{err}");
