@@ -16,6 +16,7 @@ pub mod friction;
 pub mod linalg;
 pub mod nmpc;
 pub mod problem;
+pub mod reconstruct;
 pub mod robot;
 pub mod rotation;
 pub mod scalar;
