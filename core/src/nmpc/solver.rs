@@ -461,7 +461,7 @@ impl Nmpc {
             }
             // Keep the barrier target from outrunning the optimality error: a complementarity far below
             // the dual residual only makes the barrier weights huge while the multipliers catch up.
-            self.newton_step(problem, 1e-4 * primal.max(dual), lin);
+            self.newton_step(problem, 1e-5 * primal.max(dual), lin);
         }
         self.evaluate(problem, lin);
         info.kkt_residual = kkt_res;
