@@ -32,8 +32,7 @@ pub fn payload_state(params: &TeamParams, x: &mut [f64; NX]) {
     let d0 = vec3::mul_t(&r0, d);
     let beta = libm::atan2(d0[1], d0[0]) - libm::atan2(m[1], m[0]);
     let rb = rotation([0.0, 0.0, beta]);
-    let r: [[f64; 3]; 3] =
-        core::array::from_fn(|i| core::array::from_fn(|j| (0..3).map(|k| r0[i][k] * rb[k][j]).sum()));
+    let r = vec3::mat_mul(&r0, &rb);
     let theta = [
         libm::atan2(r[2][1], r[2][2]),
         -libm::asin(r[2][0].clamp(-1.0, 1.0)),
@@ -110,8 +109,7 @@ mod tests {
             for i in 0..ROBOTS {
                 // Same roll/pitch axis, turned about it by a free relative yaw: R_i = R_L · Rz(δ).
                 let rz = rotation([0.0, 0.0, yaws[i]]);
-                let ri: [[f64; 3]; 3] =
-                    core::array::from_fn(|r| core::array::from_fn(|c| (0..3).map(|k| rl[r][k] * rz[k][c]).sum()));
+                let ri = vec3::mat_mul(&rl, &rz);
                 let th = [libm::atan2(ri[2][1], ri[2][2]), -libm::asin(ri[2][0]), libm::atan2(ri[1][0], ri[0][0])];
                 let wi = vec3::add(wl, vec3::scale(z, rates[i]));
                 let si = vec3::mul(&ri, p.robot_mount);

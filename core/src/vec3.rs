@@ -56,6 +56,18 @@ pub fn mul_t<S: Scalar>(m: &M3<S>, a: V3<S>) -> V3<S> {
     ]
 }
 
+/// `a · b`.
+pub fn mat_mul<S: Scalar>(a: &M3<S>, b: &M3<S>) -> M3<S> {
+    core::array::from_fn(|i| {
+        core::array::from_fn(|j| a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j])
+    })
+}
+
+/// `mᵀ`.
+pub fn transpose<S: Scalar>(m: &M3<S>) -> M3<S> {
+    core::array::from_fn(|i| core::array::from_fn(|j| m[j][i]))
+}
+
 /// `k · a` for a constant matrix `k`.
 pub fn mul_const<S: Scalar>(k: &M3<f64>, a: V3<S>) -> V3<S> {
     let row = |r: &[f64; 3]| a[0].scale(r[0]) + a[1].scale(r[1]) + a[2].scale(r[2]);

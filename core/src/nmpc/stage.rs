@@ -215,16 +215,9 @@ pub fn jacobians_euler(
     }
 }
 
-fn mat_mul(a: &M3<f64>, b: &M3<f64>) -> M3<f64> {
-    core::array::from_fn(|i| {
-        core::array::from_fn(|j| a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j])
-    })
-}
-
 /// `R I_B⁻¹ Rᵀ`: the world-frame inverse inertia.
 fn inverse_world_inertia(params: &SrbParams, r: &M3<f64>) -> M3<f64> {
-    let rt: M3<f64> = core::array::from_fn(|i| core::array::from_fn(|j| r[j][i]));
-    mat_mul(&mat_mul(r, &params.inertia_body_inv), &rt)
+    vec3::mat_mul(&vec3::mat_mul(r, &params.inertia_body_inv), &vec3::transpose(r))
 }
 
 /// `∂F/∂u` and `∂(coupling)/∂u` under forward Euler. Per body the input acts through `p̈ = f/m` and

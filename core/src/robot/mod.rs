@@ -41,8 +41,10 @@
 //! A1 legs are derived from the left-front leg by Unitree's own xacro sign rules ([`unitree_urdf_leg`]),
 //! which reproduce their URDFs exactly.
 
+use crate::rotation::rotation;
 use crate::scalar::Scalar;
 use crate::srb::{SrbError, SrbParams};
+use crate::vec3;
 
 /// Joints per leg (hip/abduction, thigh/hip-pitch, calf/knee).
 pub const JOINTS_PER_LEG: usize = 3;
@@ -170,14 +172,14 @@ impl Inertial {
         if other.mass == 0.0 || mass.is_nan() || mass <= 0.0 {
             return *self;
         }
-        let c2 = add3(origin, other.com);
+        let c2 = vec3::add(origin, other.com);
         let com = core::array::from_fn(|i| (self.mass * self.com[i] + other.mass * c2[i]) / mass);
         let mut inertia = [[0.0; 3]; 3];
         for (m, c, i) in [
             (self.mass, self.com, &self.inertia),
             (other.mass, c2, &other.inertia),
         ] {
-            let shifted = parallel_axis(i, m, sub3(c, com));
+            let shifted = parallel_axis(i, m, vec3::sub(c, com));
             for r in 0..3 {
                 for k in 0..3 {
                     inertia[r][k] += shifted[r][k];
@@ -288,7 +290,7 @@ pub struct Pose {
 impl Pose {
     /// A point given in the link frame, in the base frame.
     pub fn transform(&self, p: [f64; 3]) -> [f64; 3] {
-        add3(self.position, mat_vec(&self.rotation, p))
+        vec3::add(self.position, vec3::mul(&self.rotation, p))
     }
 }
 
@@ -350,17 +352,17 @@ impl RobotDescription {
     /// kinematics of the chain described in the module docs).
     pub fn leg_frames(&self, leg: Leg, q: [f64; 3]) -> LegFrames {
         let l = self.leg(leg);
-        let r_hip = rot_x(q[0]);
+        let r_hip = rotation([q[0], 0.0, 0.0]);
         let hip = Pose {
             rotation: r_hip,
             position: l.hip_pos,
         };
-        let r_thigh = mat_mul(&r_hip, &rot_y(q[1]));
+        let r_thigh = vec3::mat_mul(&r_hip, &rotation([0.0, q[1], 0.0]));
         let thigh = Pose {
             rotation: r_thigh,
             position: hip.transform(l.thigh_offset),
         };
-        let r_calf = mat_mul(&r_thigh, &rot_y(q[2]));
+        let r_calf = vec3::mat_mul(&r_thigh, &rotation([0.0, q[2], 0.0]));
         let calf = Pose {
             rotation: r_calf,
             position: thigh.transform(l.calf_offset),
@@ -429,12 +431,12 @@ impl RobotDescription {
             links[n] = (
                 inertial.mass,
                 pose.transform(inertial.com),
-                mat_mul(&mat_mul(r, &inertial.inertia), &transpose(r)),
+                vec3::mat_mul(&vec3::mat_mul(r, &inertial.inertia), &vec3::transpose(r)),
             );
             n += 1;
         };
         let identity = Pose {
-            rotation: rot_x(0.0),
+            rotation: rotation([0.0, 0.0, 0.0]),
             position: [0.0; 3],
         };
         push(&self.trunk, &identity);
@@ -459,7 +461,7 @@ impl RobotDescription {
         let com = core::array::from_fn(|i| links.iter().map(|l| l.0 * l.1[i]).sum::<f64>() / mass);
         let mut inertia = [[0.0; 3]; 3];
         for (m, c, i) in links {
-            let shifted = parallel_axis(i, *m, sub3(*c, com));
+            let shifted = parallel_axis(i, *m, vec3::sub(*c, com));
             for r in 0..3 {
                 for k in 0..3 {
                     inertia[r][k] += shifted[r][k];
@@ -485,30 +487,8 @@ impl RobotDescription {
 }
 
 // ---------------------------------------------------------------------------------------------------------
-// Small f64 algebra (kept local: plain data, no generic machinery needed).
+// Small f64 algebra the vector helpers of `vec3` do not have.
 // ---------------------------------------------------------------------------------------------------------
-
-fn add3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-fn sub3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn mat_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
-    core::array::from_fn(|i| m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2])
-}
-
-fn mat_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    core::array::from_fn(|i| {
-        core::array::from_fn(|j| a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j])
-    })
-}
-
-fn transpose(a: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    core::array::from_fn(|i| core::array::from_fn(|j| a[j][i]))
-}
 
 fn symmetrized(a: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     core::array::from_fn(|i| core::array::from_fn(|j| 0.5 * (a[i][j] + a[j][i])))
@@ -520,18 +500,6 @@ fn parallel_axis(i: &[[f64; 3]; 3], m: f64, d: [f64; 3]) -> [[f64; 3]; 3] {
     core::array::from_fn(|r| {
         core::array::from_fn(|c| i[r][c] + m * (if r == c { dd } else { 0.0 } - d[r] * d[c]))
     })
-}
-
-/// Rotation about x by `a`.
-fn rot_x(a: f64) -> [[f64; 3]; 3] {
-    let (s, c) = (libm::sin(a), libm::cos(a));
-    [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
-}
-
-/// Rotation about y by `a`.
-fn rot_y(a: f64) -> [[f64; 3]; 3] {
-    let (s, c) = (libm::sin(a), libm::cos(a));
-    [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
 }
 
 mod go2;
@@ -988,10 +956,10 @@ mod tests {
                 }
                 // Thigh and calf lengths are preserved.
                 let l = d.leg(leg);
-                let knee_to_foot = sub3(fr.foot, fr.calf.position);
+                let knee_to_foot = vec3::sub(fr.foot, fr.calf.position);
                 let len = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
                 prop_assert!(close(len(knee_to_foot), len(l.foot_offset), 1e-14));
-                prop_assert!(close(len(sub3(fr.calf.position, fr.thigh.position)), len(l.calf_offset), 1e-14));
+                prop_assert!(close(len(vec3::sub(fr.calf.position, fr.thigh.position)), len(l.calf_offset), 1e-14));
             }
         }
     }
