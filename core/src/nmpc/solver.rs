@@ -465,8 +465,9 @@ impl Nmpc {
         }
         self.evaluate(problem, lin);
         info.kkt_residual = kkt_res;
-        info.cost = crate::eval::evaluate(problem, &self.trajectory()).cost.total();
-        info.max_violation = self.max_violation(problem);
+        let score = crate::eval::evaluate(problem, &self.trajectory());
+        info.cost = score.cost.total();
+        info.max_violation = score.violations.max();
         for r in self.relaxations(problem) {
             info.relaxed_rows += 1;
             info.max_relaxation = info.max_relaxation.max(r.amount);
@@ -804,7 +805,6 @@ impl Nmpc {
         }
         // Relaxation stationarity ρ − z − z_r, and the primal residuals.
         let mut primal = 0.0_f64;
-        let (mut compl, mut count) = (0.0, 0usize);
         for k in 0..N {
             primal = self.defect[k]
                 .iter()
@@ -815,23 +815,19 @@ impl Nmpc {
                     continue;
                 }
                 let mut e = self.rows[k].g[slot] - self.it.primal.s[k][slot];
-                compl += self.it.primal.s[k][slot] * self.it.z[k][slot];
-                count += 1;
                 if slot >= NRF {
                     let j = slot - NRF;
                     e += self.it.primal.r[k][j];
                     dual = dual.max((self.penalty - self.it.z[k][slot] - self.it.zr[k][j]).abs());
-                    compl += self.it.primal.r[k][j] * self.it.zr[k][j];
-                    count += 1;
                 }
                 primal = primal.max(e.abs());
             }
         }
-        Ok((primal, dual, if count > 0 { compl / count as f64 } else { 0.0 }))
+        Ok((primal, dual, self.complementarity()))
     }
 
-    /// Average complementarity of the iterate.
-    fn complementarity(&self) -> (f64, usize) {
+    /// Sum of the complementarity products of the iterate, and the number of complementary pairs.
+    fn complementarity_sum(&self) -> (f64, usize) {
         let (mut c, mut n) = (0.0, 0usize);
         for k in 0..N {
             for slot in 0..NR {
@@ -846,6 +842,16 @@ impl Nmpc {
             }
         }
         (c, n)
+    }
+
+    /// Average complementarity of the iterate.
+    fn complementarity(&self) -> f64 {
+        let (c, n) = self.complementarity_sum();
+        if n > 0 {
+            c / n as f64
+        } else {
+            0.0
+        }
     }
 
     /// Right-hand side for a barrier target `target`, with the predictor's second-order terms `aff` when
@@ -970,8 +976,8 @@ impl Nmpc {
 
     /// One Mehrotra predictor–corrector step with a merit line search.
     fn newton_step(&mut self, problem: &Problem, target_floor: f64, lin: Option<&QpLinearization>) {
-        let (c, n) = self.complementarity();
-        let mu = if n > 0 { c / n as f64 } else { 0.0 };
+        let (_, n) = self.complementarity_sum();
+        let mu = self.complementarity();
         // Predictor.
         self.row_rhs(0.0, false);
         self.solve_rhs();
@@ -1155,12 +1161,6 @@ impl Nmpc {
             }
         }
         phi + self.merit_nu * self.violation_l1(trial)
-    }
-
-    /// Largest violation in FORMULATION.md units (barrier rows unrelaxed, in metres of `ψ₂`).
-    fn max_violation(&self, problem: &Problem) -> f64 {
-        let e = crate::eval::evaluate(problem, &self.trajectory());
-        e.violations.max()
     }
 }
 
