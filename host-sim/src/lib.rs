@@ -1,7 +1,10 @@
 //! tandem-sim: the host side of tandem that runs on a desktop — instance and result files, the evaluation
-//! of candidate solutions, and (in later issues) the simulator and its scenarios.
+//! of candidate solutions, the SRB plant and the closed-loop simulator with its scenarios, logs and plots.
 
 pub mod evaluate;
 pub mod instance;
+pub mod plant;
+pub mod plot;
+pub mod record;
 pub mod solution;
 pub mod solve;

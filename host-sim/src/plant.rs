@@ -1,0 +1,1 @@
+//! The SRB plant (being written).

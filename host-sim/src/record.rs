@@ -1,0 +1,75 @@
+//! What a closed-loop run records: one [`StepRecord`] per NMPC tick (60 Hz) and the scenario facts the plots
+//! need. Written as JSON lines (`steps.jsonl`, one header line then one line per tick) and read back by the
+//! plots, so a log can be re-plotted without re-running.
+
+use serde::{Deserialize, Serialize};
+
+/// Bodies in state order, as scenario files and summaries name them.
+pub const BODY_NAMES: [&str; 3] = ["robot1", "robot2", "payload"];
+
+/// The first line of a run log: what the plots draw besides the time series.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RunHeader {
+    pub scenario: String,
+    /// NMPC sample time (s).
+    pub ts: f64,
+    /// Safety distance of the barrier functions (m).
+    pub d_thr: f64,
+    pub obstacles: Vec<ObstacleInfo>,
+    /// Payload start and goal in the plane (m).
+    pub start_xy: [f64; 2],
+    pub goal_xy: [f64; 2],
+    /// Push windows, for shading the time plots.
+    pub pushes: Vec<PushWindow>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ObstacleInfo {
+    pub xy: [f64; 2],
+    /// Physical radius (m), drawn solid; the safe set's boundary is the circle of radius `d_thr`.
+    pub radius: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct PushWindow {
+    pub t0: f64,
+    pub t1: f64,
+    /// One of [`BODY_NAMES`].
+    pub body: String,
+    /// World-frame force (N).
+    pub force: [f64; 3],
+}
+
+/// One NMPC tick. Per-body arrays are in [`BODY_NAMES`] order; legs in FR, FL, RR, RL order.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct StepRecord {
+    /// Time of the tick (s).
+    pub t: f64,
+    /// True plant state at the tick: per body `[p(3), θ(3), ṗ(3), ω(3)]` (FORMULATION.md order).
+    pub x: [[f64; 12]; 3],
+    /// The state handed to the NMPC (noise, reconstructed payload).
+    pub x_meas: [[f64; 12]; 3],
+    /// The reference of stage 0 for each body.
+    pub x_ref: [[f64; 12]; 3],
+    /// Planned CoM positions of each body over the horizon (stages 0..N), for drawing the plan.
+    pub plan_p: Vec<[[f64; 3]; 3]>,
+    /// The GRFs applied over this tick (after clipping to the friction cone), per robot and leg (N).
+    pub grf: [[[f64; 3]; 4]; 2],
+    /// Stance flags per robot and leg over this tick.
+    pub contact: [[bool; 4]; 2],
+    /// The NMPC's first interaction wrench per robot, `(fx, fy, fz, τx, τy)`.
+    pub lambda: [[f64; 5]; 2],
+    /// The plant's own mount constraint wrench per robot, averaged over the tick, same layout.
+    pub lambda_plant: [[f64; 5]; 2],
+    /// `h` of every body against every obstacle at the tick (true state): `h[obstacle][body]` (m).
+    pub h: Vec<[f64; 3]>,
+    /// Wall time of the NMPC solve (ms).
+    pub solve_ms: f64,
+    pub iterations: usize,
+    /// The solver status (`converged`, `relaxed`, `max_iterations`, …).
+    pub status: String,
+    /// Barrier rows the plan relaxed.
+    pub relaxed_rows: usize,
+    /// Largest mount-point mismatch in the plant over this tick, before its drift projection (m).
+    pub mount_error: f64,
+}
