@@ -20,6 +20,16 @@ pub struct Weights {
     pub r_lambda: [f64; NLAMBDA],
 }
 
+impl Weights {
+    /// The paper's weights (FORMULATION.md, "Paper values").
+    pub const PAPER: Weights = Weights {
+        q: [1e7, 1e7, 16e7, 1e7, 1e7, 1e7, 1e6, 1e6, 1e6, 1e5, 1e5, 1e5],
+        terminal_factor: 10.0,
+        r_grf: 20.0,
+        r_lambda: [50.0, 50.0, 50.0, 500.0, 500.0],
+    };
+}
+
 /// The cost split into the parts people tune separately.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct CostBreakdown {

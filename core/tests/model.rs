@@ -30,12 +30,7 @@ fn params(integrator: Integrator) -> TeamParams {
 }
 
 fn weights() -> Weights {
-    Weights {
-        q: [1e7, 1e7, 16e7, 1e7, 1e7, 1e7, 1e6, 1e6, 1e6, 1e5, 1e5, 1e5],
-        terminal_factor: 10.0,
-        r_grf: 20.0,
-        r_lambda: [50.0, 50.0, 50.0, 500.0, 500.0],
-    }
+    Weights::PAPER
 }
 
 /// A function of the stacked `z = (x, u)` (or of two stacked states) that can be evaluated for any scalar.

@@ -1,0 +1,214 @@
+//! The trot schedule and Raibert-style footholds.
+//!
+//! Time is counted in NMPC ticks (`Ts`), so that contact switches fall on sample instants: the plan's stage
+//! `k` and the plant's tick `n + k` then agree on which feet carry load. A trot lifts the diagonal pairs
+//! FR+RL and FL+RR in turn; both robots start from a stand with all feet down.
+
+use crate::team::{LEGS, ROBOTS};
+
+/// Diagonal pair of a leg in [`LEGS`](crate::robot::LEGS) order (FR, FL, RR, RL): FR and RL are pair 0.
+const PAIR: [u64; LEGS] = [0, 1, 1, 0];
+
+/// A trot schedule in ticks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Trot {
+    /// Ticks each diagonal pair stays in stance (half the gait period); zero means standing throughout.
+    pub half_period: u64,
+    /// Ticks of standing on all feet before the trot starts.
+    pub stand: u64,
+    /// Phase offset of each robot in ticks (0 for both: the robots trot in step).
+    pub offset: [u64; ROBOTS],
+}
+
+impl Trot {
+    /// The schedule for a gait period and an initial stand given in seconds, rounded to whole ticks of `ts`
+    /// (the half period to at least one tick).
+    pub fn from_seconds(period_s: f64, stand_s: f64, ts: f64) -> Trot {
+        let ticks = |s: f64| {
+            if s.is_finite() && s > 0.0 {
+                libm::round(s / ts) as u64
+            } else {
+                0
+            }
+        };
+        Trot {
+            half_period: ticks(0.5 * period_s).max(1),
+            stand: ticks(stand_s),
+            offset: [0; ROBOTS],
+        }
+    }
+
+    /// Stance duration of one foot (s).
+    pub fn stance_s(&self, ts: f64) -> f64 {
+        self.half_period as f64 * ts
+    }
+
+    /// Whether `leg` of `robot` is on the ground during tick `tick`.
+    pub fn contact(&self, robot: usize, leg: usize, tick: u64) -> bool {
+        if tick < self.stand {
+            return true;
+        }
+        // Pair 1 lifts first: the first half period after the stand belongs to pair 0's stance.
+        let phase = (tick - self.stand + self.offset[robot]) / self.half_period;
+        phase % 2 == PAIR[leg]
+    }
+
+    /// The tick on which the stance of `leg` that covers tick `tick` began, or `None` if the foot is in the
+    /// air then. A stance that runs on from the initial stand began at tick 0.
+    pub fn stance_start(&self, robot: usize, leg: usize, tick: u64) -> Option<u64> {
+        if !self.contact(robot, leg, tick) {
+            return None;
+        }
+        if tick < self.stand {
+            return Some(0);
+        }
+        let offset = self.offset[robot];
+        let begin = (tick - self.stand + offset) / self.half_period * self.half_period;
+        Some(if begin <= offset {
+            0
+        } else {
+            self.stand + begin - offset
+        })
+    }
+}
+
+/// Where a foot should land: under its hip at mid-stance, corrected by the velocity error (Raibert's
+/// heuristic, as in the MIT Cheetah's convex MPC).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Footholds {
+    /// Nominal foot positions relative to the robot's CoM in its yaw frame (x forward, y left), per leg (m).
+    pub nominal: [[f64; 2]; LEGS],
+    /// Gain on the velocity error (s): `k (v − v_ref)` moves the foot toward where the body is going.
+    pub gain: f64,
+    /// Largest distance of a foothold from its nominal point (m), a stand-in for the leg's reach.
+    pub reach: f64,
+}
+
+impl Footholds {
+    /// The foothold of `leg` for a touchdown with the CoM at `com_xy` and yaw `yaw`: the nominal point, half
+    /// a stance of the reference velocity ahead (so the foot is under the hip at mid-stance), plus the
+    /// velocity-error term, limited to the reach. On flat ground at height 0.
+    pub fn foothold(
+        &self,
+        leg: usize,
+        com_xy: [f64; 2],
+        yaw: f64,
+        v: [f64; 2],
+        v_ref: [f64; 2],
+        stance_s: f64,
+    ) -> [f64; 3] {
+        let (s, c) = (libm::sin(yaw), libm::cos(yaw));
+        let n = self.nominal[leg];
+        let mut d = [0.0; 2];
+        for a in 0..2 {
+            d[a] = 0.5 * stance_s * v_ref[a] + self.gain * (v[a] - v_ref[a]);
+        }
+        let len = libm::sqrt(d[0] * d[0] + d[1] * d[1]);
+        if len > self.reach {
+            d = [d[0] * self.reach / len, d[1] * self.reach / len];
+        }
+        [
+            com_xy[0] + c * n[0] - s * n[1] + d[0],
+            com_xy[1] + s * n[0] + c * n[1] + d[1],
+            0.0,
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trot() -> Trot {
+        Trot {
+            half_period: 12,
+            stand: 6,
+            offset: [0, 0],
+        }
+    }
+
+    #[test]
+    fn stands_then_alternates_diagonal_pairs() {
+        let g = trot();
+        for t in 0..6 {
+            assert!((0..4).all(|l| g.contact(0, l, t)));
+        }
+        for t in 6..18 {
+            assert_eq!(
+                [0, 1, 2, 3].map(|l| g.contact(1, l, t)),
+                [true, false, false, true]
+            );
+        }
+        for t in 18..30 {
+            assert_eq!(
+                [0, 1, 2, 3].map(|l| g.contact(1, l, t)),
+                [false, true, true, false]
+            );
+        }
+        // Exactly two feet down at any tick of the trot.
+        for t in 6..200 {
+            assert_eq!((0..4).filter(|&l| g.contact(0, l, t)).count(), 2);
+        }
+    }
+
+    #[test]
+    fn stance_starts_are_the_first_stance_ticks() {
+        for offset in [0, 5] {
+            let g = Trot {
+                offset: [offset, 0],
+                ..trot()
+            };
+            for t in 0..200u64 {
+                for l in 0..4 {
+                    match g.stance_start(0, l, t) {
+                        None => assert!(!g.contact(0, l, t)),
+                        Some(s) => {
+                            assert!(
+                                (s..=t).all(|u| g.contact(0, l, u)),
+                                "offset {offset} leg {l} tick {t}"
+                            );
+                            assert!(
+                                s == 0 || !g.contact(0, l, s - 1),
+                                "offset {offset} leg {l} tick {t}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        // FL lifts at 6 and lands at 18; FR stands on from the start.
+        assert_eq!(trot().stance_start(0, 1, 20), Some(18));
+        assert_eq!(trot().stance_start(0, 0, 10), Some(0));
+    }
+
+    #[test]
+    fn from_seconds_rounds_to_ticks() {
+        let g = Trot::from_seconds(0.4, 0.1, 1.0 / 60.0);
+        assert_eq!((g.half_period, g.stand), (12, 6));
+        assert_eq!(Trot::from_seconds(f64::NAN, -1.0, 1.0 / 60.0).half_period, 1);
+    }
+
+    #[test]
+    fn foothold_leads_by_half_a_stance_and_is_limited_by_reach() {
+        let f = Footholds {
+            nominal: [[0.19, -0.14], [0.19, 0.14], [-0.19, -0.14], [-0.19, 0.14]],
+            gain: 0.03,
+            reach: 0.12,
+        };
+        let p = f.foothold(0, [1.0, 2.0], 0.0, [0.3, 0.0], [0.3, 0.0], 0.2);
+        assert!((p[0] - (1.19 + 0.03)).abs() < 1e-12 && (p[1] - 1.86).abs() < 1e-12);
+        // Turned by 90°: the nominal point rotates with the body.
+        let q = f.foothold(
+            1,
+            [0.0, 0.0],
+            core::f64::consts::FRAC_PI_2,
+            [0.0; 2],
+            [0.0; 2],
+            0.2,
+        );
+        assert!((q[0] + 0.14).abs() < 1e-12 && (q[1] - 0.19).abs() < 1e-12);
+        // A huge velocity error is clipped to the reach.
+        let r = f.foothold(0, [0.0, 0.0], 0.0, [50.0, 0.0], [0.0, 0.0], 0.2);
+        assert!((r[0] - (0.19 + 0.12)).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,337 @@
+//! From a measured state to the NMPC problem of one tick: the reference of every body along the straight
+//! line from start to goal at `v_des`, the trot's contacts over the horizon, and footholds (latched at
+//! touchdown, predicted by the Raibert heuristic until then).
+
+use crate::gait::{Footholds, Trot};
+use crate::problem::{ModelParams, Problem, HORIZON, MAX_OBSTACLES};
+use crate::robot::{DerivedSrb, RobotDescription};
+use crate::rotation::rotation;
+use crate::team::{state_offset, Stance, TeamParams, LEGS, NX, PAYLOAD, ROBOTS};
+use crate::vec3;
+
+/// The task: carry the payload's CoM from `start` to `goal` in a straight line.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Line {
+    /// Payload CoM in the plane at the start and at the goal (m).
+    pub start: [f64; 2],
+    pub goal: [f64; 2],
+    /// Desired speed along the line (m/s).
+    pub v_des: f64,
+    /// Largest lead of the reference over the payload's progress along the line (m). A team held back by
+    /// an obstacle would otherwise face a reference ever further ahead, and a cost that grows with it.
+    pub lead: f64,
+    /// The robots' CoM height to keep (m); the payload's follows from the mounts.
+    pub robot_height: f64,
+}
+
+impl Line {
+    /// Unit direction and length of the line (a zero-length line points along x).
+    fn direction(&self) -> ([f64; 2], f64) {
+        let d = [self.goal[0] - self.start[0], self.goal[1] - self.start[1]];
+        let len = libm::sqrt(d[0] * d[0] + d[1] * d[1]);
+        if len > 0.0 {
+            ([d[0] / len, d[1] / len], len)
+        } else {
+            ([1.0, 0.0], 0.0)
+        }
+    }
+}
+
+/// Nominal footholds at the home pose: the feet relative to the SRB's CoM, in its yaw frame.
+pub fn nominal_feet(desc: &RobotDescription, srb: &DerivedSrb) -> [[f64; 2]; LEGS] {
+    let feet = desc.home_feet_base();
+    core::array::from_fn(|l| [feet[l][0] - srb.com_base[0], feet[l][1] - srb.com_base[1]])
+}
+
+/// The robots' CoM height standing at the home pose on flat ground (m).
+pub fn stand_height(desc: &RobotDescription, srb: &DerivedSrb) -> f64 {
+    desc.home_stand_height() + srb.com_base[2]
+}
+
+/// The team level at yaw `yaw`, the payload's CoM over `payload_xy`, each robot where its mount meets the
+/// payload's at CoM height `robot_height`, every body moving at planar velocity `v` without turning.
+pub fn team_pose(
+    team: &TeamParams,
+    payload_xy: [f64; 2],
+    yaw: f64,
+    robot_height: f64,
+    v: [f64; 2],
+) -> [f64; NX] {
+    let rz = rotation([0.0, 0.0, yaw]);
+    let payload_z = robot_height + team.robot_mount[2] - team.payload_mounts[0][2];
+    let pl = [payload_xy[0], payload_xy[1], payload_z];
+    let mut x = [0.0; NX];
+    for b in 0..3 {
+        let p = if b == PAYLOAD {
+            pl
+        } else {
+            vec3::add(
+                pl,
+                vec3::mul(&rz, vec3::sub(team.payload_mounts[b], team.robot_mount)),
+            )
+        };
+        let o = state_offset(b);
+        x[o..o + 3].copy_from_slice(&p);
+        x[o + 5] = yaw;
+        x[o + 6] = v[0];
+        x[o + 7] = v[1];
+    }
+    x
+}
+
+/// Builds the NMPC problem tick by tick; keeps the footholds and the reference's progress between ticks.
+#[derive(Clone, Debug)]
+pub struct Planner {
+    pub model: ModelParams,
+    pub gait: Trot,
+    pub footholds: Footholds,
+    pub line: Line,
+    pub obstacles: heapless::Vec<[f64; 2], MAX_OBSTACLES>,
+    /// Foot positions of the current (or last) stance of every foot.
+    feet: [[[f64; 3]; LEGS]; ROBOTS],
+    /// Progress of the reference's stage 0 along the line (m); `None` before the first tick.
+    progress: Option<f64>,
+}
+
+impl Planner {
+    pub fn new(
+        model: ModelParams,
+        gait: Trot,
+        footholds: Footholds,
+        line: Line,
+        obstacles: heapless::Vec<[f64; 2], MAX_OBSTACLES>,
+    ) -> Planner {
+        Planner {
+            model,
+            gait,
+            footholds,
+            line,
+            obstacles,
+            feet: [[[0.0; 3]; LEGS]; ROBOTS],
+            progress: None,
+        }
+    }
+
+    /// The reference of the whole team with the payload at `s` along the line and moving at `speed` along
+    /// it, yaw along the line.
+    pub fn reference_at(&self, s: f64, speed: f64) -> [f64; NX] {
+        let (d, _) = self.line.direction();
+        let xy = [self.line.start[0] + s * d[0], self.line.start[1] + s * d[1]];
+        let v = [speed * d[0], speed * d[1]];
+        team_pose(
+            &self.model.team,
+            xy,
+            libm::atan2(d[1], d[0]),
+            self.line.robot_height,
+            v,
+        )
+    }
+
+    /// The payload's progress along the line in state `x` (m).
+    pub fn progress_of(&self, x: &[f64; NX]) -> f64 {
+        let (d, _) = self.line.direction();
+        let o = state_offset(PAYLOAD);
+        (x[o] - self.line.start[0]) * d[0] + (x[o + 1] - self.line.start[1]) * d[1]
+    }
+
+    /// The NMPC problem of tick `tick` with measured state `x`. The first call places every foot at its
+    /// nominal point under the measured robot; later touchdowns latch the Raibert foothold of their tick.
+    pub fn problem(&mut self, tick: u64, x: &[f64; NX]) -> Problem {
+        let ts = self.model.team.ts;
+        let (_, len) = self.line.direction();
+        let measured = self.progress_of(x);
+        let moving = tick >= self.gait.stand;
+        let step = if moving { self.line.v_des * ts } else { 0.0 };
+        let s0 = match self.progress {
+            None => measured.clamp(0.0, len),
+            Some(s) => (s + step).min(measured + self.line.lead).min(len).max(0.0),
+        };
+        let first = self.progress.is_none();
+        self.progress = Some(s0);
+
+        let mut xref = [[0.0; NX]; HORIZON + 1];
+        for (k, r) in xref.iter_mut().enumerate() {
+            let s = s0 + k as f64 * step;
+            let speed = if moving && s < len { self.line.v_des } else { 0.0 };
+            *r = self.reference_at(s.min(len), speed);
+        }
+
+        let stance_s = self.gait.stance_s(ts);
+        let mut stages = [Stance {
+            contact: [[false; LEGS]; ROBOTS],
+            feet: [[[0.0; 3]; LEGS]; ROBOTS],
+        }; HORIZON];
+        for i in 0..ROBOTS {
+            let o = state_offset(i);
+            let com = [x[o], x[o + 1]];
+            let v = [x[o + 6], x[o + 7]];
+            let yaw = x[o + 5];
+            for l in 0..LEGS {
+                let landing = |ahead: u64, v_ref: [f64; 2]| {
+                    let dt = ahead as f64 * ts;
+                    let at = [com[0] + v_ref[0] * dt, com[1] + v_ref[1] * dt];
+                    self.footholds.foothold(l, at, yaw, v, v_ref, stance_s)
+                };
+                let v_ref0 = [xref[0][o + 6], xref[0][o + 7]];
+                if first {
+                    self.feet[i][l] = self.footholds.foothold(l, com, yaw, [0.0; 2], [0.0; 2], 0.0);
+                } else if self.gait.stance_start(i, l, tick) == Some(tick) {
+                    self.feet[i][l] = landing(0, v_ref0);
+                }
+                for (k, stage) in stages.iter_mut().enumerate() {
+                    let t = tick + k as u64;
+                    let start = self.gait.stance_start(i, l, t);
+                    stage.contact[i][l] = start.is_some();
+                    stage.feet[i][l] = match start {
+                        Some(s) if s > tick => landing(s - tick, [xref[k][o + 6], xref[k][o + 7]]),
+                        _ => self.feet[i][l],
+                    };
+                }
+            }
+        }
+        Problem {
+            model: self.model,
+            x0: *x,
+            xref,
+            stages,
+            obstacles: self.obstacles.clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::barrier::CbfParams;
+    use crate::cost::Weights;
+    use crate::coupling::{phi, Baumgarte};
+    use crate::friction::FrictionParams;
+    use crate::team::Integrator;
+
+    fn planner() -> Planner {
+        let desc = RobotDescription::go2();
+        let srb = desc.srb().unwrap();
+        let model = ModelParams {
+            team: TeamParams {
+                robot: srb.params,
+                robot_mount: [0.0, 0.0, 0.1],
+                payload: crate::srb::SrbParams::diagonal(5.0, [0.0542, 0.2833, 0.3042]).unwrap(),
+                payload_mounts: [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]],
+                gravity: 9.81,
+                ts: 1.0 / 60.0,
+                integrator: Integrator::Euler,
+            },
+            friction: FrictionParams {
+                mu: 0.6,
+                fz_max: 150.0,
+            },
+            weights: Weights::PAPER,
+            cbf: CbfParams {
+                d_thr: 0.5,
+                alpha1: 0.4,
+                alpha2: 0.04,
+            },
+            baumgarte: Baumgarte::default(),
+        };
+        Planner::new(
+            model,
+            Trot {
+                half_period: 12,
+                stand: 6,
+                offset: [0, 0],
+            },
+            Footholds {
+                nominal: nominal_feet(&desc, &srb),
+                gain: 0.03,
+                reach: 0.12,
+            },
+            Line {
+                start: [0.0, 0.0],
+                goal: [3.0, 4.0],
+                v_des: 0.3,
+                lead: 0.2,
+                robot_height: stand_height(&desc, &srb),
+            },
+            heapless::Vec::new(),
+        )
+    }
+
+    /// The references meet the mounts exactly and move at `v_des` along the line, with yaw along it.
+    #[test]
+    fn references_meet_the_mounts_and_follow_the_line() {
+        let mut p = planner();
+        let x = p.reference_at(0.0, 0.0);
+        let prob = p.problem(10, &x);
+        for (k, r) in prob.xref.iter().enumerate() {
+            assert!(phi(&p.model.team, r).iter().all(|v| v.abs() < 1e-12), "stage {k}");
+            for b in 0..3 {
+                let o = state_offset(b);
+                assert!((r[o + 5] - libm::atan2(4.0, 3.0)).abs() < 1e-12);
+                assert!((r[o + 6] - 0.18).abs() < 1e-12 && (r[o + 7] - 0.24).abs() < 1e-12);
+            }
+        }
+        // The first tick starts at the measured payload, stage k is k steps of v_des Ts ahead.
+        let s = p.progress_of(&prob.xref[HORIZON]);
+        assert!((s - 8.0 * 0.3 / 60.0).abs() < 1e-12, "{s}");
+        // The next tick moves on by one step.
+        let next = p.problem(11, &x);
+        assert!((p.progress_of(&next.xref[0]) - 0.3 / 60.0).abs() < 1e-12);
+    }
+
+    /// A team held back does not face a reference running away: the lead stays capped.
+    #[test]
+    fn reference_lead_is_capped() {
+        let mut p = planner();
+        let x = p.reference_at(0.0, 0.0);
+        let mut prob = p.problem(0, &x);
+        for tick in 1..600 {
+            prob = p.problem(tick, &x);
+        }
+        assert!((p.progress_of(&prob.xref[0]) - 0.2).abs() < 1e-12);
+        // The reference moves on at v_des, and stops at the goal.
+        let goal = p.reference_at(5.0, 0.0);
+        for tick in 600..1600 {
+            prob = p.problem(tick, &goal);
+        }
+        assert!((p.progress_of(&prob.xref[HORIZON]) - 5.0).abs() < 1e-12);
+        assert!(prob.xref[HORIZON][6] == 0.0);
+    }
+
+    /// Contacts follow the trot; a stance foot stays where it landed, landing where Raibert says.
+    #[test]
+    fn stance_feet_stay_put_and_contacts_follow_the_gait() {
+        let mut p = planner();
+        let mut landed: [[Option<[f64; 3]>; LEGS]; ROBOTS] = [[None; LEGS]; ROBOTS];
+        for tick in 0..120u64 {
+            // Move the team along at the reference speed.
+            let x = p.reference_at(0.3 * tick as f64 / 60.0, 0.3);
+            let prob = p.problem(tick, &x);
+            for i in 0..ROBOTS {
+                for l in 0..LEGS {
+                    for k in 0..HORIZON {
+                        assert_eq!(
+                            prob.stages[k].contact[i][l],
+                            p.gait.contact(i, l, tick + k as u64)
+                        );
+                    }
+                    let foot = prob.stages[0].feet[i][l];
+                    if prob.stages[0].contact[i][l] {
+                        match landed[i][l] {
+                            Some(f) if p.gait.stance_start(i, l, tick) != Some(tick) => assert_eq!(f, foot),
+                            _ => landed[i][l] = Some(foot),
+                        }
+                        // Within reach of the nominal point under the moving hip.
+                        let o = state_offset(i);
+                        let nominal =
+                            p.footholds
+                                .foothold(l, [x[o], x[o + 1]], x[o + 5], [0.0; 2], [0.0; 2], 0.0);
+                        let d = libm::hypot(foot[0] - nominal[0], foot[1] - nominal[1]);
+                        assert!(d < 0.2 + 1e-9, "robot {i} leg {l} tick {tick}: {d}");
+                    } else {
+                        landed[i][l] = None;
+                    }
+                }
+            }
+        }
+    }
+}
