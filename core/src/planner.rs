@@ -202,37 +202,22 @@ impl Planner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::barrier::CbfParams;
-    use crate::cost::Weights;
-    use crate::coupling::{phi, Baumgarte};
-    use crate::friction::FrictionParams;
+    use crate::coupling::phi;
     use crate::team::Integrator;
 
     fn planner() -> Planner {
         let desc = RobotDescription::go2();
         let srb = desc.srb().unwrap();
-        let model = ModelParams {
-            team: TeamParams {
-                robot: srb.params,
-                robot_mount: [0.0, 0.0, 0.1],
-                payload: crate::srb::SrbParams::diagonal(5.0, [0.0542, 0.2833, 0.3042]).unwrap(),
-                payload_mounts: [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]],
-                gravity: 9.81,
-                ts: 1.0 / 60.0,
-                integrator: Integrator::Euler,
-            },
-            friction: FrictionParams {
-                mu: 0.6,
-                fz_max: 150.0,
-            },
-            weights: Weights::PAPER,
-            cbf: CbfParams {
-                d_thr: 0.5,
-                alpha1: 0.4,
-                alpha2: 0.04,
-            },
-            baumgarte: Baumgarte::default(),
+        let team = TeamParams {
+            robot: srb.params,
+            robot_mount: [0.0, 0.0, 0.1],
+            payload: crate::srb::SrbParams::diagonal(5.0, [0.0542, 0.2833, 0.3042]).unwrap(),
+            payload_mounts: [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]],
+            gravity: 9.81,
+            ts: 1.0 / 60.0,
+            integrator: Integrator::Euler,
         };
+        let model = ModelParams::paper(team, 0.5);
         Planner::new(
             model,
             Trot {

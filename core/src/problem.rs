@@ -147,6 +147,25 @@ fn check_inertia(field: &'static str, p: &crate::srb::SrbParams) -> Result<(), I
 }
 
 impl ModelParams {
+    /// The reference formulation's model of `team` (FORMULATION.md, "Paper values"): μ = 0.6,
+    /// fz_max = 150 N, the paper's weights, α₁ = 0.4, α₂ = 0.04 with margin `d_thr`, no Baumgarte terms.
+    pub fn paper(team: TeamParams, d_thr: f64) -> ModelParams {
+        ModelParams {
+            team,
+            friction: FrictionParams {
+                mu: 0.6,
+                fz_max: 150.0,
+            },
+            weights: Weights::PAPER,
+            cbf: CbfParams {
+                d_thr,
+                alpha1: 0.4,
+                alpha2: 0.04,
+            },
+            baumgarte: Baumgarte::default(),
+        }
+    }
+
     /// Checks the scalars that [`SrbParams`](crate::srb::SrbParams) does not already guard.
     pub fn validate(&self) -> Result<(), InvalidInput> {
         let t = &self.team;
