@@ -3,8 +3,12 @@
 
 pub mod evaluate;
 pub mod instance;
+pub mod noise;
 pub mod plant;
 pub mod plot;
 pub mod record;
+pub mod run;
+pub mod scenario;
 pub mod solution;
 pub mod solve;
+pub mod sweep;

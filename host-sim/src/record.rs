@@ -2,7 +2,10 @@
 //! need. Written as JSON lines (`steps.jsonl`, one header line then one line per tick) and read back by the
 //! plots, so a log can be re-plotted without re-running.
 
+use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
+use std::io::{BufRead, BufWriter, Write};
+use std::path::Path;
 
 /// Bodies in state order, as scenario files and summaries name them.
 pub const BODY_NAMES: [&str; 3] = ["robot1", "robot2", "payload"];
@@ -72,4 +75,36 @@ pub struct StepRecord {
     pub relaxed_rows: usize,
     /// Largest mount-point mismatch in the plant over this tick, before its drift projection (m).
     pub mount_error: f64,
+}
+
+/// Writes a log: the header on the first line, then one record per line.
+pub fn write_log(path: &Path, header: &RunHeader, steps: &[StepRecord]) -> Result<()> {
+    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = BufWriter::new(file);
+    serde_json::to_writer(&mut w, header)?;
+    writeln!(w)?;
+    for s in steps {
+        serde_json::to_writer(&mut w, s)?;
+        writeln!(w)?;
+    }
+    w.flush().with_context(|| format!("writing {}", path.display()))
+}
+
+/// Reads a log written by [`write_log`]; errors name the line.
+pub fn read_log(path: &Path) -> Result<(RunHeader, Vec<StepRecord>)> {
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut lines = std::io::BufReader::new(file).lines();
+    let first = lines
+        .next()
+        .with_context(|| format!("{}: empty log", path.display()))??;
+    let header: RunHeader =
+        serde_json::from_str(&first).with_context(|| format!("{}: line 1 (the header)", path.display()))?;
+    let mut steps = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let line = line?;
+        let step =
+            serde_json::from_str(&line).with_context(|| format!("{}: line {}", path.display(), i + 2))?;
+        steps.push(step);
+    }
+    Ok((header, steps))
 }

@@ -1,0 +1,414 @@
+//! The closed loop of `tandem-sim run`: the SRB plant at 1 kHz, the NMPC at 60 Hz warm-started from its last
+//! plan, the trot and footholds of the core's planner, the payload reconstructed from the robots; a record
+//! per tick and the summary of the run.
+
+use crate::noise::Rng;
+use crate::plant::{Plant, PlantParams};
+use crate::record::{write_log, ObstacleInfo, PushWindow, RunHeader, StepRecord, BODY_NAMES};
+use crate::scenario::{dist, Scenario};
+use crate::solution::SolveMs;
+use crate::solve::stats;
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use tandem_core::barrier::{h_body, CbfParams};
+use tandem_core::gait::{Footholds, Trot};
+use tandem_core::nmpc::{Nmpc, Options, Start, Status};
+use tandem_core::planner::{nominal_feet, stand_height, team_pose, Line, Planner};
+use tandem_core::reconstruct::payload_state;
+use tandem_core::team::{grf_offset, lambda_offset, state_offset, NX, PAYLOAD, ROBOTS};
+
+/// The NMPC's sample time (s): the paper's 60 Hz.
+pub const TS: f64 = 1.0 / 60.0;
+/// A run reaches its goal when the payload ends this close to it (m).
+pub const GOAL_TOLERANCE_M: f64 = 0.15;
+
+/// Per-body values in summary files.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct PerBody {
+    pub robot1: Option<f64>,
+    pub robot2: Option<f64>,
+    pub payload: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Iterations {
+    pub mean: f64,
+    pub max: usize,
+}
+
+/// `summary.json`. The `solve_ms` and `realtime_factor` fields are wall-clock measurements; every other
+/// field is a function of the scenario file alone.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Summary {
+    pub scenario: String,
+    pub duration_s: f64,
+    pub reached_goal: bool,
+    pub final_distance_to_goal_m: f64,
+    /// Smallest `h` over every body, obstacle and tick (m); null without obstacles.
+    pub min_h_m: Option<f64>,
+    pub min_h_per_body: PerBody,
+    /// Time during which some `h` was negative (s).
+    pub time_h_negative_s: f64,
+    /// The longest stretch of consecutive ticks with some `h` negative (s).
+    pub longest_h_negative_s: f64,
+    /// Bodies that started inside a margin (`h < 0`), as `body vs obstacles[i] (h = …)`.
+    pub start_inside_margin: Vec<String>,
+    /// Largest mount-point mismatch the plant's constraint forces let through in one substep (m).
+    pub max_mount_error_m: f64,
+    /// RMS of the planar CoM velocity error of all three bodies against their stage-0 references (m/s).
+    pub velocity_rmse_mps: f64,
+    pub solve_ms: SolveMs,
+    pub iterations: Iterations,
+    pub status_counts: BTreeMap<String, usize>,
+    /// Ticks whose plan relaxed some barrier row.
+    pub relaxed_steps: usize,
+    /// Ticks on which the solver failed and the previous GRFs were held.
+    pub fallback_steps: usize,
+    /// Simulated seconds per wall-clock second of the loop.
+    pub realtime_factor: f64,
+    /// Why the run stopped before its duration (a robot fell, the plant failed); the log and plots cover
+    /// the time up to there.
+    pub aborted: Option<String>,
+}
+
+pub struct RunOutput {
+    pub header: RunHeader,
+    pub steps: Vec<StepRecord>,
+    pub summary: Summary,
+}
+
+/// Runs `scenario`; `on_tick(done, total)` after every tick (a progress bar).
+pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<RunOutput> {
+    let desc = scenario.robot.description();
+    let srb = desc
+        .srb()
+        .map_err(|e| anyhow::anyhow!("robot description: {e:?}"))?;
+    let model = scenario.controller_model(srb.params, TS)?;
+    let truth = scenario.plant_team(srb.params, TS)?;
+    let height = stand_height(&desc, &srb);
+    // `h` as the scenario defines safety (the NMPC's rows may carry a margin on top).
+    let safety = CbfParams {
+        d_thr: scenario.d_thr,
+        ..model.cbf
+    };
+    let obstacles: heapless::Vec<[f64; 2], { tandem_core::problem::MAX_OBSTACLES }> =
+        scenario.obstacles.iter().map(|o| o.xy).collect();
+
+    let x_start = team_pose(
+        &truth,
+        scenario.start.payload_xy,
+        scenario.start.yaw,
+        height,
+        [0.0; 2],
+    );
+    let start_inside_margin = check_start(scenario, &x_start)?;
+    let mut plant = Plant::new(
+        PlantParams {
+            team: truth,
+            friction: model.friction,
+            dt: scenario.plant.dt.unwrap_or(1e-3),
+            grf_delay_s: scenario.plant.grf_delay_s,
+            grf_lag_s: scenario.plant.grf_lag_s,
+        },
+        x_start,
+    )
+    .context("setting up the plant")?;
+    let g = &scenario.gait;
+    let mut planner = Planner::new(
+        model,
+        Trot::from_seconds(g.period_s, g.stand_s, TS),
+        Footholds {
+            nominal: nominal_feet(&desc, &srb),
+            gain: g.raibert_gain,
+            reach: g.reach_m,
+        },
+        Line {
+            start: scenario.start.payload_xy,
+            goal: scenario.goal.payload_xy,
+            v_des: scenario.v_des,
+            lead: scenario.controller.lead_m,
+            robot_height: height,
+        },
+        obstacles,
+    );
+    let mut solver = Box::new(Nmpc::new(Options {
+        max_iter: scenario.controller.max_iter,
+        tol: scenario.controller.tol,
+        ..Options::default()
+    }));
+    let mut rng = Rng::new(scenario.seed);
+    let push = |t: f64| {
+        let mut f = [[0.0; 3]; 3];
+        for p in scenario.pushes.iter().filter(|p| t >= p.t0 && t < p.t1) {
+            for c in 0..3 {
+                f[p.body.index()][c] += p.force[c];
+            }
+        }
+        f
+    };
+
+    let ticks = (scenario.duration_s / TS).round() as u64;
+    let mut steps = Vec::with_capacity(ticks as usize);
+    let mut grf_cmd = [[[0.0; 3]; 4]; ROBOTS];
+    let mut cold = true;
+    let mut aborted = None;
+    let wall = Instant::now();
+    for tick in 0..ticks {
+        let x = *plant.state();
+        let x_meas = measure(scenario, &model.team, &x, &mut rng);
+        let problem = planner.problem(tick, &x_meas);
+        let t0 = Instant::now();
+        let info = solver.solve(&problem, if cold { Start::Cold } else { Start::Shifted });
+        let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let plan = solver.trajectory();
+        let failed = matches!(info.status, Status::NumericalFailure | Status::InvalidInput(_));
+        // A failed solve leaves no plan to trust: hold the last GRFs and start the next solve afresh.
+        if !failed {
+            for (i, robot) in grf_cmd.iter_mut().enumerate() {
+                for (l, f) in robot.iter_mut().enumerate() {
+                    f.copy_from_slice(&plan.u[0][grf_offset(i, l)..grf_offset(i, l) + 3]);
+                }
+            }
+        }
+        cold = failed;
+        let t = tick as f64 * TS;
+        let report = match plant.advance(TS, &problem.stages[0], &grf_cmd, &|s| push(s)) {
+            Ok(r) => r,
+            Err(e) => {
+                aborted = Some(format!("plant failed at t = {t:.3} s: {e}"));
+                break;
+            }
+        };
+        steps.push(StepRecord {
+            t,
+            x: bodies(&x),
+            x_meas: bodies(&x_meas),
+            x_ref: bodies(&problem.xref[0]),
+            plan_p: plan
+                .x
+                .iter()
+                .map(|xk| core::array::from_fn(|b| core::array::from_fn(|c| xk[state_offset(b) + c])))
+                .collect(),
+            grf: report.grf_applied,
+            contact: problem.stages[0].contact,
+            lambda: core::array::from_fn(|i| core::array::from_fn(|c| plan.u[0][lambda_offset(i) + c])),
+            lambda_plant: report.lambda,
+            h: scenario
+                .obstacles
+                .iter()
+                .map(|o| core::array::from_fn(|b| h_body(&safety, &x, b, o.xy)))
+                .collect(),
+            solve_ms,
+            iterations: info.iterations,
+            status: info.status.as_str().to_string(),
+            relaxed_rows: info.relaxed_rows,
+            mount_error: report.mount_error,
+        });
+        on_tick(tick + 1, ticks);
+        if let Some(why) = fallen(plant.state(), height) {
+            aborted = Some(format!("stopped at t = {:.3} s: {why}", t + TS));
+            break;
+        }
+    }
+    let wall_s = wall.elapsed().as_secs_f64();
+    let header = RunHeader {
+        scenario: scenario.name.clone(),
+        ts: TS,
+        d_thr: scenario.d_thr,
+        obstacles: scenario
+            .obstacles
+            .iter()
+            .map(|o| ObstacleInfo {
+                xy: o.xy,
+                radius: o.radius,
+            })
+            .collect(),
+        start_xy: scenario.start.payload_xy,
+        goal_xy: scenario.goal.payload_xy,
+        pushes: scenario
+            .pushes
+            .iter()
+            .map(|p| PushWindow {
+                t0: p.t0,
+                t1: p.t1,
+                body: BODY_NAMES[p.body.index()].to_string(),
+                force: p.force,
+            })
+            .collect(),
+    };
+    let o = state_offset(PAYLOAD);
+    let end = plant.state();
+    let final_distance = dist([end[o], end[o + 1]], scenario.goal.payload_xy);
+    let mut summary = summarize(scenario, &steps, final_distance, start_inside_margin, wall_s);
+    if aborted.is_some() {
+        summary.reached_goal = false;
+        summary.aborted = aborted;
+    }
+    Ok(RunOutput {
+        header,
+        steps,
+        summary,
+    })
+}
+
+/// Refuses a start with a body inside an obstacle; names the bodies that start inside a margin.
+fn check_start(scenario: &Scenario, x: &[f64; NX]) -> Result<Vec<String>> {
+    let mut inside_margin = Vec::new();
+    for (i, o) in scenario.obstacles.iter().enumerate() {
+        for (b, name) in BODY_NAMES.iter().enumerate() {
+            let p = [x[state_offset(b)], x[state_offset(b) + 1]];
+            let d = dist(p, o.xy);
+            if d < o.radius {
+                bail!(
+                    "start: {name} would stand {d:.3} m from the centre of obstacles[{i}], inside the obstacle \
+                     itself (radius {} m); move `start.payload_xy` or the obstacle",
+                    o.radius
+                );
+            }
+            if d < scenario.d_thr {
+                inside_margin.push(format!(
+                    "{name} vs obstacles[{i}] (h = {:.3} m)",
+                    d - scenario.d_thr
+                ));
+            }
+        }
+    }
+    Ok(inside_margin)
+}
+
+/// Whether a robot has fallen: its CoM below half the standing height, or tilted past 60°. The SRB plant
+/// has no ground under the trunk, so a team that cannot carry its load would otherwise sink on forever.
+fn fallen(x: &[f64; NX], stand_height: f64) -> Option<String> {
+    (0..ROBOTS).find_map(|i| {
+        let o = state_offset(i);
+        let (z, roll, pitch) = (x[o + 2], x[o + 3], x[o + 4]);
+        let tilt = (roll.cos() * pitch.cos()).clamp(-1.0, 1.0).acos();
+        let name = BODY_NAMES[i];
+        if !(z.is_finite() && tilt.is_finite()) {
+            Some(format!("{name}'s state is not finite"))
+        } else if z < 0.5 * stand_height {
+            Some(format!(
+                "{name} fell: CoM at {z:.3} m, below half its standing height"
+            ))
+        } else if tilt > 60f64.to_radians() {
+            Some(format!("{name} fell: tilted {:.0}°", tilt.to_degrees()))
+        } else {
+            None
+        }
+    })
+}
+
+/// What the NMPC is handed: the robots' states with the scenario's noise, and the payload's reconstructed
+/// from them (or measured, with the same noise, where the scenario says so).
+fn measure(
+    scenario: &Scenario,
+    team: &tandem_core::team::TeamParams,
+    x: &[f64; NX],
+    rng: &mut Rng,
+) -> [f64; NX] {
+    let n = &scenario.plant.noise;
+    let sigma = [n.position_m, n.angle_rad, n.velocity_mps, n.rate_radps];
+    let mut m = *x;
+    let noisy = if scenario.measure_payload { 3 } else { ROBOTS };
+    for b in 0..noisy {
+        for (block, s) in sigma.iter().enumerate() {
+            if *s > 0.0 {
+                for c in 0..3 {
+                    m[state_offset(b) + 3 * block + c] += s * rng.normal();
+                }
+            }
+        }
+    }
+    if !scenario.measure_payload {
+        payload_state(team, &mut m);
+    }
+    m
+}
+
+fn bodies(x: &[f64; NX]) -> [[f64; 12]; 3] {
+    core::array::from_fn(|b| core::array::from_fn(|c| x[state_offset(b) + c]))
+}
+
+fn summarize(
+    scenario: &Scenario,
+    steps: &[StepRecord],
+    final_distance: f64,
+    start_inside_margin: Vec<String>,
+    wall_s: f64,
+) -> Summary {
+    let mut min_body = [None::<f64>; 3];
+    let mut negative_ticks = 0;
+    let mut stretch = 0;
+    let mut longest = 0;
+    let mut vel_sq = 0.0;
+    let mut status_counts = BTreeMap::new();
+    for s in steps {
+        for row in &s.h {
+            for (b, h) in row.iter().enumerate() {
+                min_body[b] = Some(min_body[b].map_or(*h, |m: f64| m.min(*h)));
+            }
+        }
+        let negative = s.h.iter().flatten().any(|h| *h < 0.0);
+        negative_ticks += usize::from(negative);
+        stretch = if negative { stretch + 1 } else { 0 };
+        longest = longest.max(stretch);
+        for b in 0..3 {
+            for c in 6..8 {
+                vel_sq += (s.x[b][c] - s.x_ref[b][c]).powi(2);
+            }
+        }
+        *status_counts.entry(s.status.clone()).or_insert(0) += 1;
+    }
+    let n = steps.len().max(1) as f64;
+    let mut times: Vec<f64> = steps.iter().map(|s| s.solve_ms).collect();
+    let min_h = min_body.iter().flatten().copied().reduce(f64::min);
+    Summary {
+        scenario: scenario.name.clone(),
+        duration_s: steps.len() as f64 * TS,
+        reached_goal: final_distance <= GOAL_TOLERANCE_M,
+        final_distance_to_goal_m: final_distance,
+        min_h_m: min_h,
+        min_h_per_body: PerBody {
+            robot1: min_body[0],
+            robot2: min_body[1],
+            payload: min_body[2],
+        },
+        time_h_negative_s: negative_ticks as f64 * TS,
+        longest_h_negative_s: longest as f64 * TS,
+        start_inside_margin,
+        max_mount_error_m: steps.iter().map(|s| s.mount_error).fold(0.0, f64::max),
+        velocity_rmse_mps: (vel_sq / (3.0 * n)).sqrt(),
+        solve_ms: stats(&mut times),
+        iterations: Iterations {
+            mean: steps.iter().map(|s| s.iterations as f64).sum::<f64>() / n,
+            max: steps.iter().map(|s| s.iterations).max().unwrap_or(0),
+        },
+        status_counts,
+        relaxed_steps: steps.iter().filter(|s| s.relaxed_rows > 0).count(),
+        fallback_steps: steps
+            .iter()
+            .filter(|s| matches!(s.status.as_str(), "numerical_failure" | "invalid_input"))
+            .count(),
+        realtime_factor: steps.len() as f64 * TS / wall_s.max(1e-9),
+        aborted: None,
+    }
+}
+
+/// Writes a run's `summary.json`, `steps.jsonl` and (unless `plots` is false) its plots into `dir`; returns
+/// the paths written.
+pub fn write_outputs(dir: &Path, out: &RunOutput, plots: bool) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let summary = dir.join("summary.json");
+    std::fs::write(&summary, serde_json::to_string_pretty(&out.summary)? + "\n")
+        .with_context(|| format!("writing {}", summary.display()))?;
+    let log = dir.join("steps.jsonl");
+    write_log(&log, &out.header, &out.steps)?;
+    let mut written = vec![summary, log];
+    if plots {
+        written.extend(crate::plot::write_run_plots(dir, &out.header, &out.steps)?);
+    }
+    Ok(written)
+}

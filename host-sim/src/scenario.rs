@@ -1,0 +1,427 @@
+//! Scenario files (TOML, `host-sim/scenarios/`): the task, what the controller believes, the truth the plant
+//! integrates, obstacles and pushes. Every key is documented in the README; unknown keys are refused, and
+//! every check names the key it is about.
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use tandem_core::friction::FrictionParams;
+use tandem_core::problem::{ModelParams, MAX_OBSTACLES};
+use tandem_core::robot::RobotDescription;
+use tandem_core::srb::SrbParams;
+use tandem_core::team::{Integrator, TeamParams};
+
+/// Payload inertia of the reference formulation's 5 kg payload (kg m², body-frame diagonal).
+const PAYLOAD_INERTIA_5KG: [f64; 3] = [0.0542, 0.2833, 0.3042];
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    /// Simulated time (s).
+    pub duration_s: f64,
+    /// Seeds sensor noise (and nothing else: without noise a run is deterministic anyway).
+    #[serde(default)]
+    pub seed: u64,
+    /// Desired speed along the line (m/s).
+    pub v_des: f64,
+    /// Safety distance of the barrier functions (m).
+    pub d_thr: f64,
+    /// Hand the NMPC the plant's payload state (motion capture) instead of reconstructing it.
+    #[serde(default)]
+    pub measure_payload: bool,
+    /// Robot description: `go2` (default), `go1`, `a1`.
+    #[serde(default)]
+    pub robot: RobotName,
+    pub start: Start,
+    pub goal: Goal,
+    #[serde(default)]
+    pub gait: Gait,
+    #[serde(default)]
+    pub controller: Controller,
+    #[serde(default)]
+    pub plant: Plant,
+    #[serde(default)]
+    pub obstacles: Vec<Obstacle>,
+    #[serde(default)]
+    pub pushes: Vec<Push>,
+}
+
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum RobotName {
+    #[default]
+    Go2,
+    Go1,
+    A1,
+}
+
+impl RobotName {
+    pub fn description(self) -> RobotDescription {
+        match self {
+            RobotName::Go2 => RobotDescription::go2(),
+            RobotName::Go1 => RobotDescription::go1(),
+            RobotName::A1 => RobotDescription::a1(),
+        }
+    }
+}
+
+/// The payload's start; robots 1 and 2 stand front and rear of it along `yaw`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Start {
+    pub payload_xy: [f64; 2],
+    #[serde(default)]
+    pub yaw: f64,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Goal {
+    pub payload_xy: [f64; 2],
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Gait {
+    /// Trot period (s), rounded to an even number of NMPC ticks.
+    pub period_s: f64,
+    /// Standing on all feet before the trot starts (s).
+    pub stand_s: f64,
+    /// Raibert gain on the velocity error (s).
+    pub raibert_gain: f64,
+    /// Largest foothold offset from its nominal point (m).
+    pub reach_m: f64,
+}
+
+impl Default for Gait {
+    fn default() -> Self {
+        Gait {
+            period_s: 0.4,
+            stand_s: 0.5,
+            raibert_gain: 0.03,
+            reach_m: 0.12,
+        }
+    }
+}
+
+/// What the NMPC believes, and how it is run.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Controller {
+    pub payload_mass: f64,
+    /// Body-frame inertia diagonal; by default the 5 kg payload's scaled by mass.
+    pub payload_inertia: Option<[f64; 3]>,
+    pub payload_mounts: [[f64; 3]; 2],
+    pub robot_mount: [f64; 3],
+    pub max_iter: usize,
+    pub tol: f64,
+    pub mu: f64,
+    pub fz_max: f64,
+    /// Largest lead of the reference over the payload's progress (m).
+    pub lead_m: f64,
+    /// Added to `d_thr` in the NMPC's barrier rows (m): the barrier makes the NMPC's forward-Euler
+    /// prediction safe, and the continuous plant strays from that prediction by a fraction of a millimetre
+    /// per tick; a small tightening keeps the plant itself safe. Zero gives the paper's rows exactly.
+    pub margin_m: f64,
+}
+
+impl Default for Controller {
+    fn default() -> Self {
+        Controller {
+            payload_mass: 5.0,
+            payload_inertia: None,
+            payload_mounts: [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]],
+            robot_mount: [0.0, 0.0, 0.1],
+            max_iter: 10,
+            tol: 1e-8,
+            mu: 0.6,
+            fz_max: 150.0,
+            lead_m: 0.25,
+            margin_m: 0.01,
+        }
+    }
+}
+
+/// The truth. Unset body keys take the controller's values.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Plant {
+    pub payload_mass: Option<f64>,
+    pub payload_inertia: Option<[f64; 3]>,
+    pub payload_mounts: Option<[[f64; 3]; 2]>,
+    pub robot_mount: Option<[f64; 3]>,
+    /// Integration substep (s); at most 1 ms.
+    pub dt: Option<f64>,
+    /// First-order lag of the applied GRFs (s), a stand-in for a whole-body controller.
+    pub grf_lag_s: f64,
+    /// Pure delay of the applied GRFs (s).
+    pub grf_delay_s: f64,
+    pub noise: Noise,
+}
+
+/// Standard deviations of white measurement noise on the robots' states.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Noise {
+    pub position_m: f64,
+    pub angle_rad: f64,
+    pub velocity_mps: f64,
+    pub rate_radps: f64,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Obstacle {
+    pub xy: [f64; 2],
+    /// Physical radius (m): a body's CoM inside it is a collision, not just a margin breach.
+    #[serde(default = "default_radius")]
+    pub radius: f64,
+}
+
+fn default_radius() -> f64 {
+    0.1
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Body {
+    Robot1,
+    Robot2,
+    Payload,
+}
+
+impl Body {
+    /// Index in the state (robots 0, 1; payload 2).
+    pub fn index(self) -> usize {
+        match self {
+            Body::Robot1 => 0,
+            Body::Robot2 => 1,
+            Body::Payload => 2,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Push {
+    pub t0: f64,
+    pub t1: f64,
+    pub body: Body,
+    /// World-frame force at the body's CoM (N).
+    pub force: [f64; 3],
+}
+
+impl Scenario {
+    /// Reads and checks a scenario file; errors name the file and the key.
+    pub fn read(path: &Path) -> Result<Scenario> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("in scenario {}", path.display()))
+    }
+
+    pub fn parse(text: &str) -> Result<Scenario> {
+        let de = toml::Deserializer::new(text);
+        let s: Scenario = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            anyhow::anyhow!("key `{path}`: {}", e.into_inner().message().trim())
+        })?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Value checks serde cannot make, naming the key (also for scenarios built in code). Whether a body
+    /// starts inside an obstacle is checked by the run, which knows where the bodies stand.
+    pub fn validate(&self) -> Result<()> {
+        positive("duration_s", self.duration_s)?;
+        positive("v_des", self.v_des)?;
+        non_negative("d_thr", self.d_thr)?;
+        finite("start.payload_xy", &self.start.payload_xy)?;
+        finite("start.yaw", &[self.start.yaw])?;
+        finite("goal.payload_xy", &self.goal.payload_xy)?;
+        positive("gait.period_s", self.gait.period_s)?;
+        non_negative("gait.stand_s", self.gait.stand_s)?;
+        non_negative("gait.raibert_gain", self.gait.raibert_gain)?;
+        non_negative("gait.reach_m", self.gait.reach_m)?;
+        let c = &self.controller;
+        positive("controller.payload_mass", c.payload_mass)?;
+        if c.max_iter == 0 {
+            bail!("key `controller.max_iter`: must be at least 1");
+        }
+        positive("controller.tol", c.tol)?;
+        positive("controller.mu", c.mu)?;
+        positive("controller.fz_max", c.fz_max)?;
+        positive("controller.lead_m", c.lead_m)?;
+        non_negative("controller.margin_m", c.margin_m)?;
+        let p = &self.plant;
+        if let Some(m) = p.payload_mass {
+            positive("plant.payload_mass", m)?;
+        }
+        if let Some(dt) = p.dt {
+            positive("plant.dt", dt)?;
+            if dt > 1e-3 {
+                bail!("key `plant.dt`: the plant integrates at 1 kHz or finer; {dt} s is coarser");
+            }
+        }
+        non_negative("plant.grf_lag_s", p.grf_lag_s)?;
+        non_negative("plant.grf_delay_s", p.grf_delay_s)?;
+        let n = &p.noise;
+        for (key, v) in [
+            ("plant.noise.position_m", n.position_m),
+            ("plant.noise.angle_rad", n.angle_rad),
+            ("plant.noise.velocity_mps", n.velocity_mps),
+            ("plant.noise.rate_radps", n.rate_radps),
+        ] {
+            non_negative(key, v)?;
+        }
+        if self.obstacles.len() > MAX_OBSTACLES {
+            bail!(
+                "key `obstacles`: {} obstacles, this build's NMPC carries at most {MAX_OBSTACLES}",
+                self.obstacles.len()
+            );
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            finite(&format!("obstacles[{i}].xy"), &o.xy)?;
+            non_negative(&format!("obstacles[{i}].radius"), o.radius)?;
+        }
+        for (i, push) in self.pushes.iter().enumerate() {
+            finite(&format!("pushes[{i}].force"), &push.force)?;
+            finite(&format!("pushes[{i}].t0"), &[push.t0, push.t1])?;
+            if push.t1 < push.t0 {
+                bail!("key `pushes[{i}]`: t1 = {} is before t0 = {}", push.t1, push.t0);
+            }
+        }
+        // The goal pose must be safe, or no run can end there.
+        for (b, xy) in self.goal_pose().iter().enumerate() {
+            for (i, o) in self.obstacles.iter().enumerate() {
+                let d = dist(*xy, o.xy);
+                if d < self.d_thr {
+                    bail!(
+                        "key `goal.payload_xy`: at the goal {} would stand {d:.3} m from obstacles[{i}], inside \
+                         its d_thr = {} m margin: the team can never rest there safely",
+                        crate::record::BODY_NAMES[b],
+                        self.d_thr
+                    );
+                }
+            }
+        }
+        let time_needed = dist(self.start.payload_xy, self.goal.payload_xy) / self.v_des + self.gait.stand_s;
+        if time_needed > self.duration_s {
+            bail!(
+                "key `duration_s`: {} s is too short to reach the goal at v_des = {} m/s (needs at least \
+                 {time_needed:.1} s)",
+                self.duration_s,
+                self.v_des
+            );
+        }
+        Ok(())
+    }
+
+    /// Where robot 1, robot 2 and the payload stand in the plane at the goal, yaw along the line (as the
+    /// reference puts them).
+    pub fn goal_pose(&self) -> [[f64; 2]; 3] {
+        let g = self.goal.payload_xy;
+        let (dx, dy) = (g[0] - self.start.payload_xy[0], g[1] - self.start.payload_xy[1]);
+        let yaw = if dx == 0.0 && dy == 0.0 { 0.0 } else { dy.atan2(dx) };
+        let (sn, cs) = yaw.sin_cos();
+        let c = &self.controller;
+        core::array::from_fn(|b| {
+            if b == 2 {
+                return g;
+            }
+            let m = [
+                c.payload_mounts[b][0] - c.robot_mount[0],
+                c.payload_mounts[b][1] - c.robot_mount[1],
+            ];
+            [g[0] + cs * m[0] - sn * m[1], g[1] + sn * m[0] + cs * m[1]]
+        })
+    }
+
+    /// What the NMPC believes: the robot from its description, the payload from `[controller]`, the paper's
+    /// weights and class-K gains.
+    pub fn controller_model(&self, robot: SrbParams, ts: f64) -> Result<ModelParams> {
+        let c = &self.controller;
+        let team = team(
+            robot,
+            c.robot_mount,
+            c.payload_mass,
+            c.payload_inertia,
+            c.payload_mounts,
+            ts,
+        )?;
+        let mut model = ModelParams::paper(team, self.d_thr + c.margin_m);
+        model.friction = FrictionParams {
+            mu: c.mu,
+            fz_max: c.fz_max,
+        };
+        model.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(model)
+    }
+
+    /// The true bodies: `[plant]` keys over the controller's.
+    pub fn plant_team(&self, robot: SrbParams, ts: f64) -> Result<TeamParams> {
+        let c = &self.controller;
+        let p = &self.plant;
+        let mass = p.payload_mass.unwrap_or(c.payload_mass);
+        // A heavier payload of the same shape unless the file says otherwise.
+        let inertia = p
+            .payload_inertia
+            .or(c.payload_inertia.map(|i| i.map(|v| v * mass / c.payload_mass)));
+        team(
+            robot,
+            p.robot_mount.unwrap_or(c.robot_mount),
+            mass,
+            inertia,
+            p.payload_mounts.unwrap_or(c.payload_mounts),
+            ts,
+        )
+    }
+}
+
+fn team(
+    robot: SrbParams,
+    robot_mount: [f64; 3],
+    mass: f64,
+    inertia: Option<[f64; 3]>,
+    payload_mounts: [[f64; 3]; 2],
+    ts: f64,
+) -> Result<TeamParams> {
+    let inertia = inertia.unwrap_or(PAYLOAD_INERTIA_5KG.map(|v| v * mass / 5.0));
+    Ok(TeamParams {
+        robot,
+        robot_mount,
+        payload: SrbParams::diagonal(mass, inertia)
+            .map_err(|e| anyhow::anyhow!("payload of {mass} kg, inertia {inertia:?}: {e:?}"))?,
+        payload_mounts,
+        gravity: 9.81,
+        ts,
+        integrator: Integrator::Euler,
+    })
+}
+
+pub fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+fn finite(key: &str, v: &[f64]) -> Result<()> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        bail!("key `{key}`: not a finite number")
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        bail!("key `{key}`: must be positive, found {v}")
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        bail!("key `{key}`: must be zero or positive, found {v}")
+    }
+}

@@ -1,0 +1,201 @@
+//! The shipped scenarios in closed loop (SRB plant, NMPC at 60 Hz), and scenario files that must be refused
+//! or flagged. Full durations: the runs take a few seconds each in the optimized test profile.
+
+use std::path::{Path, PathBuf};
+use tandem_sim::run::{run, RunOutput, Summary};
+use tandem_sim::scenario::Scenario;
+
+fn scenario_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios")
+        .join(format!("{name}.toml"))
+}
+
+fn shipped(name: &str) -> Scenario {
+    Scenario::read(&scenario_path(name)).unwrap()
+}
+
+fn simulate(s: &Scenario) -> RunOutput {
+    run(s, &mut |_, _| {}).unwrap()
+}
+
+fn report(s: &Summary) -> String {
+    format!(
+        "{}: reached {} (final distance {:.4} m), min h {:?} m, h < 0 for {:.3} s (longest {:.3} s), \
+         statuses {:?}, relaxed {}, mount error {:.2e} m, solve median {:.2} ms",
+        s.scenario,
+        s.reached_goal,
+        s.final_distance_to_goal_m,
+        s.min_h_m,
+        s.time_h_negative_s,
+        s.longest_h_negative_s,
+        s.status_counts,
+        s.relaxed_steps,
+        s.max_mount_error_m,
+        s.solve_ms.median
+    )
+}
+
+/// The team reaches the goal and no body ever enters a margin.
+fn assert_safe_and_at_goal(name: &str) {
+    let out = simulate(&shipped(name));
+    let s = &out.summary;
+    println!("{}", report(s));
+    assert!(s.reached_goal, "{}", report(s));
+    assert!(s.min_h_m.unwrap() >= 0.0, "{}", report(s));
+    assert_eq!(s.time_h_negative_s, 0.0);
+    // The plant's constraint forces hold the mounts (before projection) to well under a micrometre.
+    assert!(s.max_mount_error_m < 1e-6, "{}", report(s));
+    assert_eq!(s.fallback_steps, 0, "{}", report(s));
+}
+
+#[test]
+fn exp1_nominal_payload_is_safe_and_reaches_the_goal() {
+    assert_safe_and_at_goal("exp1");
+}
+
+#[test]
+fn exp2_heavy_unmodelled_payload_is_safe_and_reaches_the_goal() {
+    assert_safe_and_at_goal("exp2");
+}
+
+#[test]
+fn exp4a_layout_is_safe_and_reaches_the_goal() {
+    assert_safe_and_at_goal("exp4a");
+}
+
+#[test]
+fn exp4b_layout_is_safe_and_reaches_the_goal() {
+    assert_safe_and_at_goal("exp4b");
+}
+
+/// The layouts make the team weave: a straight run along the line would cut into some margin, and the
+/// team's path leaves the line by more than the slack that margin allows.
+#[test]
+fn layouts_force_the_team_off_the_straight_line() {
+    for name in ["exp1", "exp2", "exp4a", "exp4b"] {
+        let s = shipped(name);
+        let (a, b) = (s.start.payload_xy, s.goal.payload_xy);
+        let len = tandem_sim::scenario::dist(a, b);
+        let dir = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+        let off_line = |p: [f64; 2]| ((p[0] - a[0]) * dir[1] - (p[1] - a[1]) * dir[0]).abs();
+        let cut = s.obstacles.iter().filter(|o| off_line(o.xy) < s.d_thr).count();
+        assert!(
+            cut >= 2,
+            "{name}: only {cut} obstacles cut into a straight path's margins"
+        );
+    }
+}
+
+/// Pushes on robot 2 may breach a margin briefly and shallowly, and the team still arrives.
+#[test]
+fn exp3_pushes_breach_briefly_and_the_team_still_arrives() {
+    let out = simulate(&shipped("exp3"));
+    let s = &out.summary;
+    println!("{}", report(s));
+    assert!(s.reached_goal, "{}", report(s));
+    assert!(s.min_h_m.unwrap() > -0.05, "{}", report(s));
+    assert!(s.longest_h_negative_s < 0.5, "{}", report(s));
+    // The pushes do disturb: robot 2 gets closer to the margin than it does without them (exp2).
+    let calm = simulate(&shipped("exp2")).summary;
+    assert!(s.min_h_per_body.robot2.unwrap() < calm.min_h_per_body.robot2.unwrap());
+}
+
+/// A run is a function of its scenario file: the same file and seed give the same summary (except the
+/// wall-clock fields) and the same log (except solve times), with sensor noise and a GRF lag switched on.
+#[test]
+fn same_scenario_and_seed_give_identical_results() {
+    let mut s = shipped("exp1");
+    s.duration_s = 6.0;
+    s.plant.noise.position_m = 0.002;
+    s.plant.noise.velocity_mps = 0.01;
+    s.plant.grf_lag_s = 0.01;
+    let strip = |mut o: RunOutput| {
+        o.summary.solve_ms = Default::default();
+        o.summary.realtime_factor = 0.0;
+        for step in &mut o.steps {
+            step.solve_ms = 0.0;
+        }
+        (o.summary, o.steps)
+    };
+    let a = strip(simulate(&s));
+    let b = strip(simulate(&s));
+    assert_eq!(a.0, b.0);
+    assert!(a.1 == b.1, "per-tick logs differ");
+    // And the seed matters: another seed moves the noisy run.
+    s.seed += 1;
+    let c = strip(simulate(&s));
+    assert_ne!(a.1[100].x_meas, c.1[100].x_meas);
+}
+
+fn parse_error(text: &str) -> String {
+    format!("{:#}", Scenario::parse(text).unwrap_err())
+}
+
+const MINIMAL: &str = r#"
+name = "bad"
+duration_s = 20.0
+v_des = 0.3
+d_thr = 0.5
+start = { payload_xy = [0.0, 0.0] }
+goal = { payload_xy = [4.0, 0.0] }
+"#;
+
+#[test]
+fn bad_scenario_files_name_the_problem() {
+    Scenario::parse(MINIMAL).unwrap();
+    let e = parse_error(&format!(
+        "{MINIMAL}[[pushes]]\nt0 = 1.0\nt1 = 1.2\nbody = \"robot3\"\nforce = [0.0, 1.0, 0.0]\n"
+    ));
+    assert!(e.contains("pushes[0].body") && e.contains("robot3"), "{e}");
+    let e = parse_error(&format!("{MINIMAL}[plant]\npayload_mass = -3.0\n"));
+    assert!(e.contains("plant.payload_mass") && e.contains("positive"), "{e}");
+    let e = parse_error(&format!("{MINIMAL}[controller]\npayload_mas = 5.0\n"));
+    assert!(e.contains("payload_mas"), "{e}");
+    // The goal lies within the margin of an obstacle: no run can end safely.
+    let e = parse_error(&format!("{MINIMAL}[[obstacles]]\nxy = [4.2, 0.3]\n"));
+    assert!(e.contains("goal.payload_xy") && e.contains("obstacles[0]"), "{e}");
+    // Too short to get there at v_des.
+    let e = parse_error(&MINIMAL.replace("duration_s = 20.0", "duration_s = 5.0"));
+    assert!(e.contains("duration_s") && e.contains("too short"), "{e}");
+    let e = parse_error(&format!("{MINIMAL}[plant]\ndt = 0.01\n"));
+    assert!(e.contains("plant.dt"), "{e}");
+    let many: String = (0..17)
+        .map(|i| format!("[[obstacles]]\nxy = [{}.0, 5.0]\n", i))
+        .collect();
+    let e = parse_error(&format!("{MINIMAL}{many}"));
+    assert!(e.contains("at most 16"), "{e}");
+}
+
+#[test]
+fn a_start_inside_an_obstacle_is_refused() {
+    // Robot 1 stands at (0.5, 0): inside this obstacle of radius 0.1.
+    let s = Scenario::parse(&format!("{MINIMAL}[[obstacles]]\nxy = [0.55, 0.0]\n")).unwrap();
+    let e = format!("{:#}", run(&s, &mut |_, _| {}).err().expect("refused"));
+    assert!(
+        e.contains("robot1") && e.contains("obstacles[0]") && e.contains("inside the obstacle"),
+        "{e}"
+    );
+}
+
+/// A start inside a margin (but not inside the obstacle) runs, and the summary says so.
+#[test]
+fn a_start_inside_a_margin_runs_and_is_reported() {
+    let text = format!("{MINIMAL}[[obstacles]]\nxy = [0.5, 0.35]\n")
+        .replace("duration_s = 20.0", "duration_s = 14.0");
+    let mut s = Scenario::parse(&text).unwrap();
+    s.duration_s = 3.0;
+    let out = simulate(&s);
+    let sum = &out.summary;
+    println!("{}", report(sum));
+    assert!(
+        sum.start_inside_margin
+            .iter()
+            .any(|m| m.starts_with("robot1 vs obstacles[0]")),
+        "{sum:?}"
+    );
+    assert!(sum.min_h_m.unwrap() < 0.0);
+    // The team gets out of the margin rather than staying in it.
+    let last = out.steps.last().unwrap();
+    assert!(last.h.iter().flatten().all(|h| *h >= 0.0), "{:?}", last.h);
+}
