@@ -9,8 +9,12 @@ use tandem_core::eval::evaluate;
 use tandem_core::nmpc::{IterationLog, Nmpc, Options};
 use tandem_sim::evaluate::EvalReport;
 use tandem_sim::instance::load_problem;
+use tandem_sim::record::read_log;
+use tandem_sim::run::write_outputs;
+use tandem_sim::scenario::Scenario;
 use tandem_sim::solution::ResultFile;
 use tandem_sim::solve::{closed_loop, result_file, solve_repeated, StartFrom};
+use tandem_sim::sweep::{self, default_noise, SweepConfig};
 
 #[derive(Parser)]
 #[command(
@@ -69,6 +73,59 @@ enum Command {
         #[arg(long, value_name = "CYCLES")]
         closed_loop: Option<usize>,
     },
+    /// Simulate a scenario in closed loop (SRB plant, NMPC at 60 Hz) and write its summary, log and plots.
+    Run {
+        /// Scenario file (TOML; see host-sim/scenarios/ and the README).
+        scenario: PathBuf,
+        /// Output folder (default: out/<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override the scenario's duration (s).
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
+        /// Skip the plots (summary and log only).
+        #[arg(long)]
+        no_plots: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Monte Carlo robustness of a scenario: true payload mass (model fixed), push magnitude and random
+    /// obstacle layouts. Writes sweep.csv, sweep.json and success-rate plots.
+    Sweep {
+        /// Base scenario (its layout, model and task).
+        #[arg(default_value = "host-sim/scenarios/exp1.toml")]
+        scenario: PathBuf,
+        /// True payload masses (kg): `FROM:TO:STEP` or a comma list; empty to skip.
+        #[arg(long, default_value = "1:20:1")]
+        masses: String,
+        /// Push magnitudes on robot 2, sideways over 0.2 s (N): `FROM:TO:STEP` or a comma list.
+        #[arg(long, default_value = "0:300:50")]
+        pushes: String,
+        /// Random obstacle layouts.
+        #[arg(long, default_value_t = 10)]
+        layouts: usize,
+        /// Runs per swept value, each with its own sensor-noise seed.
+        #[arg(long, default_value_t = 1)]
+        seeds: u64,
+        /// Run without sensor noise.
+        #[arg(long)]
+        no_noise: bool,
+        /// Worker threads (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Output folder.
+        #[arg(long, default_value = "out/sweep")]
+        out: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Redraw a run's plots from its log (steps.jsonl).
+    Plot {
+        /// Run folder holding steps.jsonl; the plots are written beside it.
+        dir: PathBuf,
+    },
 }
 
 fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
@@ -93,8 +150,131 @@ fn print_iteration(l: &IterationLog) {
     );
 }
 
+/// A progress bar on stderr (drawn only on a terminal), or none.
+fn progress(total: u64, quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ticks, {elapsed} (eta {eta})")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    bar
+}
+
+/// `FROM:TO:STEP` (inclusive of TO within rounding) or a comma list of numbers; empty for none.
+fn values(flag: &str, text: &str) -> Result<Vec<f64>> {
+    let num = |s: &str| -> Result<f64> {
+        let v: f64 = s
+            .trim()
+            .parse()
+            .with_context(|| format!("{flag}: `{s}` is not a number"))?;
+        anyhow::ensure!(v.is_finite(), "{flag}: `{s}` is not finite");
+        Ok(v)
+    };
+    if text.trim().is_empty() {
+        return Ok(Vec::new());
+    }
+    let parts: Vec<&str> = text.split(':').collect();
+    match parts.as_slice() {
+        [from, to, step] => {
+            let (from, to, step) = (num(from)?, num(to)?, num(step)?);
+            anyhow::ensure!(
+                step > 0.0 && to >= from,
+                "{flag}: need FROM <= TO and STEP > 0 in `{text}`"
+            );
+            let n = ((to - from) / step + 1e-9).floor() as usize;
+            anyhow::ensure!(n < 10_000, "{flag}: `{text}` asks for {n} values");
+            Ok((0..=n).map(|i| from + i as f64 * step).collect())
+        }
+        [_] => text.split(',').map(num).collect(),
+        _ => anyhow::bail!("{flag}: expected FROM:TO:STEP or a comma list, got `{text}`"),
+    }
+}
+
 fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
     match cli.command {
+        Command::Run {
+            scenario,
+            out: dir,
+            duration,
+            no_plots,
+            quiet,
+        } => {
+            let mut sc = Scenario::read(&scenario)?;
+            if let Some(d) = duration {
+                if !(d.is_finite() && d > 0.0) {
+                    anyhow::bail!("--duration must be a positive number of seconds, got {d}");
+                }
+                sc.duration_s = d;
+            }
+            let dir = dir.unwrap_or_else(|| Path::new("out").join(&sc.name));
+            let bar = progress(0, quiet);
+            bar.set_message(sc.name.clone());
+            let result = tandem_sim::run::run(&sc, &mut |done, total| {
+                bar.set_length(total);
+                bar.set_position(done);
+            })?;
+            bar.finish_and_clear();
+            let files = write_outputs(&dir, &result, !no_plots)?;
+            writeln!(out, "{}", serde_json::to_string_pretty(&result.summary)?)?;
+            writeln!(out, "wrote {} files to {}", files.len(), dir.display())?;
+            Ok(())
+        }
+        Command::Sweep {
+            scenario,
+            masses,
+            pushes,
+            layouts,
+            seeds,
+            no_noise,
+            jobs,
+            out: dir,
+            quiet,
+        } => {
+            let base = Scenario::read(&scenario)?;
+            let cfg = SweepConfig {
+                masses: values("--masses", &masses)?,
+                pushes: values("--pushes", &pushes)?,
+                layouts,
+                seeds: seeds.max(1),
+                noise: if no_noise {
+                    Default::default()
+                } else {
+                    default_noise()
+                },
+                jobs: jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+                base,
+            };
+            let bar = progress(cfg.cases().len() as u64, quiet);
+            bar.set_message(format!("sweep {}", cfg.base.name));
+            let rows = cfg.run(&|done, _| bar.set_position(done as u64));
+            bar.finish_and_clear();
+            let robot = cfg.base.robot.description().total_mass();
+            let summary = sweep::summarize(&cfg.base, robot, &rows);
+            let files = sweep::write_outputs(&dir, &summary, &rows)?;
+            writeln!(out, "{}", serde_json::to_string_pretty(&summary)?)?;
+            if let Some(m) = summary.heaviest_payload_kg {
+                writeln!(
+                    out,
+                    "heaviest payload carried through {}'s layout: {m} kg ({:.1} % of a {robot:.1} kg robot; \
+                     the paper: 11.2 kg, 74.67 %)",
+                    cfg.base.name,
+                    100.0 * m / robot
+                )?;
+            }
+            writeln!(out, "wrote {} files to {}", files.len(), dir.display())?;
+            Ok(())
+        }
+        Command::Plot { dir } => {
+            let (header, steps) = read_log(&dir.join("steps.jsonl"))?;
+            for f in tandem_sim::plot::write_run_plots(&dir, &header, &steps)? {
+                writeln!(out, "{}", f.display())?;
+            }
+            Ok(())
+        }
         Command::Eval {
             instance,
             solution,

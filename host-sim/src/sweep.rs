@@ -1,0 +1,349 @@
+//! `tandem-sim sweep`: Monte Carlo robustness of a scenario (exp1 by default) over the true payload mass
+//! (the controller's model fixed), push magnitude and random obstacle layouts. Every run is the closed loop
+//! of [`crate::run`]; a run succeeds when the team reaches the goal and no `h` ever goes negative.
+
+use crate::noise::Rng;
+use crate::run::run;
+use crate::scenario::{Body, Noise, Obstacle, Push, Scenario};
+use anyhow::{Context, Result};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// What one sweep varies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kind {
+    /// True payload mass (kg).
+    Mass,
+    /// Sideways push on robot 2 over 0.2 s (N).
+    Push,
+    /// A random obstacle layout (the value is the layout's index).
+    Layout,
+}
+
+impl Kind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Mass => "mass",
+            Kind::Push => "push",
+            Kind::Layout => "layout",
+        }
+    }
+}
+
+/// One run of the sweep.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Case {
+    pub kind: Kind,
+    pub value: f64,
+    pub seed: u64,
+}
+
+/// The outcome of one case: a row of `sweep.csv`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Outcome {
+    pub kind: Kind,
+    pub value: f64,
+    pub seed: u64,
+    pub success: bool,
+    pub reached_goal: bool,
+    pub final_distance_to_goal_m: f64,
+    pub min_h_m: Option<f64>,
+    pub longest_h_negative_s: f64,
+    pub relaxed_steps: usize,
+    pub solve_ms_median: f64,
+    /// Why the case could not run, or stopped early (a robot fell); such a case counts as a failure.
+    pub error: Option<String>,
+}
+
+pub struct SweepConfig {
+    pub base: Scenario,
+    pub masses: Vec<f64>,
+    pub pushes: Vec<f64>,
+    pub layouts: usize,
+    /// Runs per swept value, each with its own noise seed.
+    pub seeds: u64,
+    pub noise: Noise,
+    pub jobs: usize,
+}
+
+/// Sensor noise of a sweep's runs, so that seeds differ: a millimetre, two milliradians, a centimetre per
+/// second and 0.02 rad/s (roughly what a good legged-robot state estimator achieves).
+pub fn default_noise() -> Noise {
+    Noise {
+        position_m: 0.001,
+        angle_rad: 0.002,
+        velocity_mps: 0.01,
+        rate_radps: 0.02,
+    }
+}
+
+impl SweepConfig {
+    pub fn cases(&self) -> Vec<Case> {
+        let values = [
+            (Kind::Mass, self.masses.clone()),
+            (Kind::Push, self.pushes.clone()),
+            (Kind::Layout, (0..self.layouts).map(|i| i as f64).collect()),
+        ];
+        let mut cases = Vec::new();
+        for (kind, vs) in values {
+            for v in vs {
+                for s in 0..self.seeds {
+                    cases.push(Case {
+                        kind,
+                        value: v,
+                        seed: self.base.seed + s,
+                    });
+                }
+            }
+        }
+        cases
+    }
+
+    /// The scenario of one case.
+    pub fn scenario(&self, case: &Case) -> Result<Scenario> {
+        let mut s = self.base.clone();
+        s.seed = case.seed;
+        s.plant.noise = self.noise.clone();
+        s.name = format!(
+            "{}-{}-{}-seed{}",
+            self.base.name,
+            case.kind.name(),
+            case.value,
+            case.seed
+        );
+        match case.kind {
+            Kind::Mass => s.plant.payload_mass = Some(case.value),
+            Kind::Push => s.pushes.push(Push {
+                t0: 6.0,
+                t1: 6.2,
+                body: Body::Robot2,
+                force: [0.0, case.value, 0.0],
+            }),
+            Kind::Layout => s.obstacles = random_layout(&self.base, case.value as u64 + 1000 * case.seed),
+        }
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Runs every case on `jobs` threads; `on_done(done, total)` after each.
+    pub fn run(&self, on_done: &(dyn Fn(usize, usize) + Sync)) -> Vec<Outcome> {
+        let cases = self.cases();
+        let next = AtomicUsize::new(0);
+        let done = AtomicUsize::new(0);
+        let results = Mutex::new(vec![None; cases.len()]);
+        std::thread::scope(|scope| {
+            for _ in 0..self.jobs.max(1) {
+                scope.spawn(|| loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(case) = cases.get(i) else { break };
+                    let outcome = self.outcome(case);
+                    results.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(outcome);
+                    on_done(done.fetch_add(1, Ordering::Relaxed) + 1, cases.len());
+                });
+            }
+        });
+        results
+            .into_inner()
+            .unwrap_or_else(|e| e.into_inner())
+            .into_iter()
+            .flatten()
+            .collect()
+    }
+
+    fn outcome(&self, case: &Case) -> Outcome {
+        let result = self.scenario(case).and_then(|s| run(&s, &mut |_, _| {}));
+        match result {
+            Ok(out) => {
+                let s = out.summary;
+                Outcome {
+                    kind: case.kind,
+                    value: case.value,
+                    seed: case.seed,
+                    success: s.reached_goal && s.min_h_m.is_none_or(|h| h >= 0.0),
+                    reached_goal: s.reached_goal,
+                    final_distance_to_goal_m: s.final_distance_to_goal_m,
+                    min_h_m: s.min_h_m,
+                    longest_h_negative_s: s.longest_h_negative_s,
+                    relaxed_steps: s.relaxed_steps,
+                    solve_ms_median: s.solve_ms.median,
+                    error: s.aborted,
+                }
+            }
+            Err(e) => Outcome {
+                kind: case.kind,
+                value: case.value,
+                seed: case.seed,
+                success: false,
+                reached_goal: false,
+                final_distance_to_goal_m: f64::NAN,
+                min_h_m: None,
+                longest_h_negative_s: 0.0,
+                relaxed_steps: 0,
+                solve_ms_median: f64::NAN,
+                error: Some(format!("{e:#}")),
+            },
+        }
+    }
+}
+
+/// A random layout like exp1's: obstacles on alternate sides of the line, each cutting into a straight
+/// path's margin (offset 0.2–0.45 m), 1.1–1.6 m apart along it, and clutter 0.8–1.3 m off the line. Layouts
+/// whose goal pose would be unsafe are drawn again.
+pub fn random_layout(base: &Scenario, seed: u64) -> Vec<Obstacle> {
+    let mut rng = Rng::new(seed ^ 0x5EED_1A70);
+    let (a, b) = (base.start.payload_xy, base.goal.payload_xy);
+    let len = crate::scenario::dist(a, b).max(1e-9);
+    let d = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+    let at = |s: f64, off: f64| Obstacle {
+        xy: [a[0] + s * d[0] - off * d[1], a[1] + s * d[1] + off * d[0]],
+        radius: 0.1,
+    };
+    loop {
+        let mut obstacles = Vec::new();
+        let mut s = rng.range(1.0, 1.3);
+        let mut side = if rng.uniform() < 0.5 { 1.0 } else { -1.0 };
+        while s < len - 1.2 && obstacles.len() < 4 {
+            obstacles.push(at(s, side * rng.range(0.2, 0.45)));
+            side = -side;
+            s += rng.range(1.1, 1.6);
+        }
+        while obstacles.len() < 6 {
+            let sign = if rng.uniform() < 0.5 { 1.0 } else { -1.0 };
+            obstacles.push(at(rng.range(0.5, len), sign * rng.range(0.8, 1.3)));
+        }
+        let mut candidate = base.clone();
+        candidate.obstacles = obstacles;
+        if candidate.validate().is_ok() {
+            return candidate.obstacles;
+        }
+    }
+}
+
+/// The sweep's headline numbers (`sweep.json`).
+#[derive(Debug, Serialize)]
+pub struct SweepSummary {
+    pub scenario: String,
+    pub runs: usize,
+    /// Success rate per swept value, per kind.
+    pub mass_success: Vec<(f64, f64)>,
+    pub push_success: Vec<(f64, f64)>,
+    pub layout_success_rate: Option<f64>,
+    /// The heaviest true payload every run of which succeeded, with all lighter ones (kg), and its share
+    /// of one robot's mass; the paper carried 11.2 kg (74.67 %), its prior work 55 %.
+    pub heaviest_payload_kg: Option<f64>,
+    pub heaviest_payload_robot_mass_percent: Option<f64>,
+    /// The smallest `h` seen in each part of the sweep (m).
+    pub min_h_m: PerKind,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PerKind {
+    pub mass: Option<f64>,
+    pub push: Option<f64>,
+    pub layout: Option<f64>,
+}
+
+fn rates(rows: &[Outcome], kind: Kind, metric: fn(&Outcome) -> bool) -> Vec<(f64, f64)> {
+    let mut values: Vec<f64> = rows.iter().filter(|r| r.kind == kind).map(|r| r.value).collect();
+    values.sort_by(f64::total_cmp);
+    values.dedup();
+    values
+        .into_iter()
+        .map(|v| {
+            let of: Vec<&Outcome> = rows.iter().filter(|r| r.kind == kind && r.value == v).collect();
+            (
+                v,
+                of.iter().filter(|r| metric(r)).count() as f64 / of.len() as f64,
+            )
+        })
+        .collect()
+}
+
+pub fn summarize(base: &Scenario, robot_mass: f64, rows: &[Outcome]) -> SweepSummary {
+    let mass_success = rates(rows, Kind::Mass, |r| r.success);
+    let heaviest = mass_success
+        .iter()
+        .take_while(|(_, rate)| *rate == 1.0)
+        .last()
+        .map(|(m, _)| *m);
+    let layouts: Vec<&Outcome> = rows.iter().filter(|r| r.kind == Kind::Layout).collect();
+    let min_h = |kind: Kind| {
+        rows.iter()
+            .filter(|r| r.kind == kind)
+            .filter_map(|r| r.min_h_m)
+            .reduce(f64::min)
+    };
+    SweepSummary {
+        scenario: base.name.clone(),
+        runs: rows.len(),
+        mass_success,
+        push_success: rates(rows, Kind::Push, |r| r.success),
+        layout_success_rate: (!layouts.is_empty())
+            .then(|| layouts.iter().filter(|r| r.success).count() as f64 / layouts.len() as f64),
+        heaviest_payload_kg: heaviest,
+        heaviest_payload_robot_mass_percent: heaviest.map(|m| 100.0 * m / robot_mass),
+        min_h_m: PerKind {
+            mass: min_h(Kind::Mass),
+            push: min_h(Kind::Push),
+            layout: min_h(Kind::Layout),
+        },
+    }
+}
+
+/// Writes `sweep.csv`, `sweep.json` and the success-rate plots into `dir`.
+pub fn write_outputs(dir: &Path, summary: &SweepSummary, rows: &[Outcome]) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let csv = dir.join("sweep.csv");
+    let mut text = String::from(
+        "kind,value,seed,success,reached_goal,final_distance_to_goal_m,min_h_m,longest_h_negative_s,\
+         relaxed_steps,solve_ms_median,error\n",
+    );
+    for r in rows {
+        text += &format!(
+            "{},{},{},{},{},{},{},{},{},{},{}\n",
+            r.kind.name(),
+            r.value,
+            r.seed,
+            r.success,
+            r.reached_goal,
+            r.final_distance_to_goal_m,
+            r.min_h_m.map_or(String::new(), |h| h.to_string()),
+            r.longest_h_negative_s,
+            r.relaxed_steps,
+            r.solve_ms_median,
+            r.error.as_deref().unwrap_or("").replace([',', '\n'], ";")
+        );
+    }
+    std::fs::write(&csv, text).with_context(|| format!("writing {}", csv.display()))?;
+    let json = dir.join("sweep.json");
+    std::fs::write(&json, serde_json::to_string_pretty(summary)? + "\n")?;
+    let mut written = vec![csv, json];
+    for (kind, label) in [
+        (Kind::Mass, "true payload mass (kg), model 5 kg"),
+        (Kind::Push, "push on robot 2 over 0.2 s (N)"),
+    ] {
+        let success = rates(rows, kind, |r| r.success);
+        if success.is_empty() {
+            continue;
+        }
+        let series = vec![
+            ("reached goal".to_string(), rates(rows, kind, |r| r.reached_goal)),
+            (
+                "min h ≥ 0".to_string(),
+                rates(rows, kind, |r| r.min_h_m.is_none_or(|h| h >= 0.0)),
+            ),
+            ("both (success)".to_string(), success),
+        ];
+        let title = format!("{}: success rate against {}", summary.scenario, kind.name());
+        written.extend(crate::plot::write_rate_plot(
+            &dir.join(format!("sweep_{}", kind.name())),
+            &title,
+            label,
+            &series,
+        )?);
+    }
+    Ok(written)
+}

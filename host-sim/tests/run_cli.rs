@@ -1,0 +1,153 @@
+//! The README's main job (`tandem-sim run host-sim/scenarios/exp1.toml`), `plot` from its log, and a small
+//! `sweep`, through the command line as a user runs them.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn tandem_sim(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_tandem-sim"))
+        .current_dir(root())
+        .args(args)
+        .output()
+        .expect("run tandem-sim");
+    assert!(
+        out.status.success(),
+        "tandem-sim {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn read_json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+const PLOTS: [&str; 5] = ["layout", "velocity", "yaw", "forces", "barrier"];
+
+/// The main job leaves a summary that says the team arrived safely, the log, and every plot; `plot`
+/// redraws the plots from the log alone.
+#[test]
+fn main_job_runs_exp1_and_leaves_plots_and_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("exp1");
+    let o = out_dir.to_str().unwrap();
+    let stdout = tandem_sim(&["run", "host-sim/scenarios/exp1.toml", "--out", o, "--quiet"]).stdout;
+    let text = String::from_utf8_lossy(&stdout);
+    assert!(text.contains("\"reached_goal\": true"), "{text}");
+
+    let s = read_json(&out_dir.join("summary.json"));
+    assert_eq!(s["scenario"], "exp1");
+    assert_eq!(s["reached_goal"], true);
+    assert!(s["min_h_m"].as_f64().unwrap() >= 0.0, "{s}");
+    for key in [
+        "final_distance_to_goal_m",
+        "time_h_negative_s",
+        "max_mount_error_m",
+        "velocity_rmse_mps",
+        "realtime_factor",
+    ] {
+        assert!(s[key].is_number(), "{key} missing in {s}");
+    }
+    for key in ["robot1", "robot2", "payload"] {
+        assert!(s["min_h_per_body"][key].as_f64().unwrap() >= 0.0);
+    }
+    assert!(s["solve_ms"]["median"].as_f64().unwrap() > 0.0);
+    assert!(s["iterations"]["max"].as_u64().unwrap() <= 10);
+    let ticks: u64 = s["status_counts"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(ticks, 1500, "25 s at 60 Hz");
+
+    let log = std::fs::read_to_string(out_dir.join("steps.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 1 + 1500, "a header and one line per tick");
+    let check_plots = || {
+        for name in PLOTS {
+            let png = std::fs::read(out_dir.join(format!("{name}.png"))).unwrap();
+            assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name}.png");
+            let svg = std::fs::read_to_string(out_dir.join(format!("{name}.svg"))).unwrap();
+            assert!(svg.contains("<svg"), "{name}.svg");
+        }
+    };
+    check_plots();
+    for name in PLOTS {
+        std::fs::remove_file(out_dir.join(format!("{name}.png"))).unwrap();
+    }
+    tandem_sim(&["plot", o]);
+    check_plots();
+}
+
+#[test]
+fn bad_scenarios_fail_with_a_message_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(
+        &path,
+        "name = \"bad\"\nduration_s = 20.0\nv_des = 0.3\nd_thr = 0.5\nstart = { payload_xy = [0.0, 0.0] }\n\
+         goal = { payload_xy = [4.0, 0.0] }\n[plant]\npayload_mass = -1.0\n",
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_tandem-sim"))
+        .args(["run", path.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("plant.payload_mass") && !err.contains("panicked"),
+        "{err}"
+    );
+}
+
+/// A small sweep: one row per run in the CSV, the rates and the heaviest payload in sweep.json, the plots.
+#[test]
+fn sweep_writes_rates_and_the_heaviest_payload() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().to_str().unwrap();
+    let stdout = tandem_sim(&[
+        "sweep",
+        "--masses",
+        "5,11.2",
+        "--pushes",
+        "300",
+        "--layouts",
+        "1",
+        "--out",
+        o,
+        "--quiet",
+    ])
+    .stdout;
+    let text = String::from_utf8_lossy(&stdout);
+    let csv = std::fs::read_to_string(dir.path().join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    let s = read_json(&dir.path().join("sweep.json"));
+    assert_eq!(s["runs"], 4);
+    // The paper's 11.2 kg goes through exp1's layout with the 5 kg model.
+    assert_eq!(s["mass_success"][1][0].as_f64(), Some(11.2));
+    assert_eq!(s["mass_success"][1][1].as_f64(), Some(1.0), "{s}");
+    assert_eq!(s["heaviest_payload_kg"].as_f64(), Some(11.2), "{s}");
+    assert!(
+        text.contains("heaviest payload carried through exp1's layout: 11.2 kg"),
+        "{text}"
+    );
+    // A 300 N shove into the obstacles breaches a margin: the sweep can report failure.
+    assert_eq!(s["push_success"][0][1].as_f64(), Some(0.0), "{s}");
+    for f in [
+        "sweep_mass.png",
+        "sweep_mass.svg",
+        "sweep_push.png",
+        "sweep_push.svg",
+    ] {
+        assert!(dir.path().join(f).exists(), "{f}");
+    }
+}
