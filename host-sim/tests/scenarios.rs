@@ -199,3 +199,27 @@ fn a_start_inside_a_margin_runs_and_is_reported() {
     let last = out.steps.last().unwrap();
     assert!(last.h.iter().flatten().all(|h| *h >= 0.0), "{:?}", last.h);
 }
+
+/// The NMPC sees the payload the robots imply: reconstructed from their states it matches the plant's own
+/// payload (the mounts hold, no noise); with `measure_payload` it is the plant's state itself.
+#[test]
+fn the_payload_handed_to_the_nmpc_is_reconstructed_or_measured() {
+    let mut s = shipped("exp1");
+    s.duration_s = 3.0;
+    for measure in [false, true] {
+        s.measure_payload = measure;
+        let out = simulate(&s);
+        let worst = out
+            .steps
+            .iter()
+            .flat_map(|st| (0..12).map(move |c| (st.x_meas[2][c] - st.x[2][c]).abs()))
+            .fold(0.0, f64::max);
+        if measure {
+            assert_eq!(worst, 0.0);
+        } else {
+            assert!(worst < 1e-9, "reconstruction off by {worst}");
+        }
+        // The robots' states are handed over as they are.
+        assert!(out.steps.iter().all(|st| st.x_meas[..2] == st.x[..2]));
+    }
+}
