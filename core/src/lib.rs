@@ -10,6 +10,7 @@
 pub mod barrier;
 pub mod cost;
 pub mod coupling;
+pub mod dense_qp;
 pub mod dual;
 pub mod eval;
 pub mod friction;
