@@ -381,7 +381,8 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
                 .map(|r| (self.s[r] + alpha * ds[r]) * (self.z[r] + alpha * dz[r]))
                 .sum::<f64>()
                 / ni as f64;
-            let sigma = (mu_aff / mu).powi(3).clamp(0.0, 1.0);
+            let ratio = mu_aff / mu;
+            let sigma = (ratio * ratio * ratio).clamp(0.0, 1.0);
             let mut cross = [0.0; MI];
             for r in 0..ni {
                 cross[r] = ds[r] * dz[r];
