@@ -115,6 +115,43 @@ impl Footholds {
     }
 }
 
+/// A swing foot's position, velocity and acceleration (world frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SwingPoint {
+    pub p: [f64; 3],
+    pub v: [f64; 3],
+    pub a: [f64; 3],
+}
+
+/// The swing trajectory from lift-off `from` to touchdown `to` over `duration` seconds, at `elapsed` into
+/// it: a smoothstep `3s² − 2s³` in every coordinate (zero velocity at both ends) plus a bump
+/// `16 s² (1 − s)² · height` in z that peaks at mid-swing and leaves and lands vertically at rest.
+pub fn swing(from: [f64; 3], to: [f64; 3], height: f64, elapsed: f64, duration: f64) -> SwingPoint {
+    let t = if duration > 0.0 { duration } else { 1.0 };
+    let s = (elapsed / t).clamp(0.0, 1.0);
+    let (b, db, ddb) = (s * s * (3.0 - 2.0 * s), 6.0 * s * (1.0 - s), 6.0 - 12.0 * s);
+    let (z, dz, ddz) = (
+        16.0 * s * s * (1.0 - s) * (1.0 - s),
+        32.0 * s * (1.0 - s) * (1.0 - 2.0 * s),
+        32.0 * (1.0 - 6.0 * s + 6.0 * s * s),
+    );
+    let mut out = SwingPoint {
+        p: [0.0; 3],
+        v: [0.0; 3],
+        a: [0.0; 3],
+    };
+    for c in 0..3 {
+        let d = to[c] - from[c];
+        out.p[c] = from[c] + d * b;
+        out.v[c] = d * db / t;
+        out.a[c] = d * ddb / (t * t);
+    }
+    out.p[2] += height * z;
+    out.v[2] += height * dz / t;
+    out.a[2] += height * ddz / (t * t);
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,5 +247,32 @@ mod tests {
         // A huge velocity error is clipped to the reach.
         let r = f.foothold(0, [0.0, 0.0], 0.0, [50.0, 0.0], [0.0, 0.0], 0.2);
         assert!((r[0] - (0.19 + 0.12)).abs() < 1e-12);
+    }
+
+    /// The swing starts and ends at rest at its end points, peaks `height` above them at mid-swing, and
+    /// its velocity and acceleration are the derivatives of its position (dual numbers would need a
+    /// generic version; a fine central difference suffices for a check).
+    #[test]
+    fn swing_is_smooth_and_consistent() {
+        let (from, to, h, t) = ([0.1, -0.2, 0.0], [0.25, -0.15, 0.0], 0.08, 0.2);
+        let start = swing(from, to, h, 0.0, t);
+        let end = swing(from, to, h, t, t);
+        assert_eq!(start.p, from);
+        assert!((0..3).all(|c| (end.p[c] - to[c]).abs() < 1e-15));
+        assert!(start.v.iter().chain(&end.v).all(|v| v.abs() < 1e-15));
+        assert!((swing(from, to, h, 0.5 * t, t).p[2] - h).abs() < 1e-15);
+        let e = 1e-6;
+        for k in 1..20 {
+            let at = t * k as f64 / 20.0;
+            let (m, c, p) = (
+                swing(from, to, h, at - e, t),
+                swing(from, to, h, at, t),
+                swing(from, to, h, at + e, t),
+            );
+            for i in 0..3 {
+                assert!((c.v[i] - (p.p[i] - m.p[i]) / (2.0 * e)).abs() < 1e-6);
+                assert!((c.a[i] - (p.v[i] - m.v[i]) / (2.0 * e)).abs() < 1e-5);
+            }
+        }
     }
 }
