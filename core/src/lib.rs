@@ -12,6 +12,7 @@ pub mod cost;
 pub mod coupling;
 pub mod dense_qp;
 pub mod dual;
+pub mod dynamics;
 pub mod eval;
 pub mod friction;
 pub mod gait;
