@@ -27,3 +27,4 @@ pub mod scalar;
 pub mod srb;
 pub mod team;
 pub mod vec3;
+pub mod wbc;

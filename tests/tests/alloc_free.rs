@@ -1,4 +1,5 @@
-//! The NMPC allocates nothing: a counting global allocator around the solves of a closed loop.
+//! The NMPC and the whole-body controller allocate nothing: a counting global allocator around the solves
+//! of a closed loop (NMPC) and around 500 Hz control steps (WBC).
 //!
 //! The loop is the one a controller runs: solve `standstill.json` cold, then 100 times take the plan's
 //! `x₁` as the next measurement (`Problem::shifted`) and solve warm (`Start::Shifted`) with the paper's
@@ -11,22 +12,26 @@ mod common;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use common::standstill;
+use tandem_core::dynamics::NV;
+use tandem_core::friction::FrictionParams;
 use tandem_core::nmpc::{Nmpc, Options, SolveInfo, Start, Status, WORKSPACE_BYTES};
+use tandem_core::robot::RobotDescription;
+use tandem_core::wbc::{home_configuration, Wbc, WbcGains};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
 thread_local! {
     static COUNTING: Cell<bool> = const { Cell::new(false) };
+    /// Allocations of this thread while counting: per thread, so that tests running beside each other
+    /// do not count each other's.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 fn note() {
     if COUNTING.try_with(Cell::get).unwrap_or(false) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
     }
 }
 
@@ -55,11 +60,11 @@ static GLOBAL: Counting = Counting;
 
 /// Runs `f` with this thread's allocations counted; returns its result and the count.
 fn counted<T>(f: impl FnOnce() -> T) -> (T, usize) {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = ALLOCATIONS.with(Cell::get);
     COUNTING.with(|c| c.set(true));
     let out = f();
     COUNTING.with(|c| c.set(false));
-    (out, ALLOCATIONS.load(Ordering::Relaxed) - before)
+    (out, ALLOCATIONS.with(Cell::get) - before)
 }
 
 const STEPS: usize = 100;
@@ -143,4 +148,37 @@ fn closed_loop_solves_allocate_nothing() {
             info.status
         );
     }
+}
+
+/// 500 WBC steps (one second at 500 Hz) through stance and trot phases, with the state moving a little.
+#[test]
+fn wbc_steps_allocate_nothing() {
+    let desc = RobotDescription::go2();
+    let friction = FrictionParams {
+        mu: 0.6,
+        fz_max: 150.0,
+    };
+    let mut wbc = Box::new(Wbc::new(&desc, 9.81, friction, WbcGains::default(), 0.002).unwrap());
+    println!("Wbc workspace: {} bytes", Wbc::BYTES);
+    let q0 = home_configuration(&desc);
+    let phases = [[true; 4], [true, false, false, true], [false, true, true, false]];
+    let targets: Vec<_> = phases
+        .iter()
+        .map(|c| wbc.hold_targets(&q0, *c, desc.total_mass()).unwrap())
+        .collect();
+    let (mut allocs, mut solved) = (0, 0);
+    for step in 0..500 {
+        let mut q = q0;
+        q[2] += 0.005 * (step as f64 * 0.05).sin();
+        let v: [f64; NV] = core::array::from_fn(|i| 0.05 * ((i + step) as f64 * 0.3).sin());
+        let t = &targets[(step / 50) % phases.len()];
+        let (out, n) = counted(|| wbc.step(&q, &v, t));
+        allocs += n;
+        let (cmd, info) = out.unwrap();
+        solved += usize::from(matches!(info.qp.status, tandem_core::dense_qp::QpStatus::Solved));
+        assert!(cmd.iter().all(|c| c.tau_ff.is_finite()));
+    }
+    println!("500 WBC steps: {solved} QPs solved to tolerance, {allocs} allocations");
+    assert_eq!(allocs, 0, "the WBC allocated {allocs} times");
+    assert_eq!(solved, 500);
 }

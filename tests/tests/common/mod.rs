@@ -1,4 +1,4 @@
-//! Helpers shared by the NMPC test files (`nmpc_vs_ipopt`, `nmpc_alloc`, `nmpc_properties`): where the
+//! Helpers shared by the NMPC test files (`nmpc_vs_ipopt`, `alloc_free`, `nmpc_properties`): where the
 //! workspace, the shipped instance and the Python reference tools are, and the `tandem-sim` binary.
 //!
 //! Each test file compiles its own copy of this module and uses only part of it.

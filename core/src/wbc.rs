@@ -1,0 +1,598 @@
+//! The whole-body controller of one robot: at 500 Hz, a QP over the generalized accelerations and the four
+//! feet's GRFs that respects the full-order dynamics and turns the NMPC's plan (SRB CoM, orientation,
+//! velocities, GRFs) and the gait's swing-foot trajectories into joint commands of the Go2's motor form
+//! (feed-forward torque, desired position and velocity, kp, kd).
+//!
+//! ```text
+//! variables   x = (a, f)            a = v̇ ∈ R¹⁸ (dynamics module convention), f ∈ R¹² world GRFs
+//! equalities  (M a + h − Σ Jᵢᵀ fᵢ)_base = 0            floating-base Newton–Euler rows (6)
+//!             Jᵢ a + J̇ᵢ v = −k_slip Jᵢ v              stance foot i held (3 each)
+//!             fᵢ = 0                                  swing foot i (3 each)
+//! inequality  friction pyramid and 0 ≤ fz ≤ fz_max     stance feet
+//!             |τ| ≤ τ_max, τ = (M a + h − Σ Jᵢᵀ fᵢ)_joints
+//! cost        CoM and orientation accelerations toward the plan (PD + feed-forward), swing feet toward
+//!             their trajectories, GRFs toward the NMPC's, small regularization of a and τ
+//! ```
+//!
+//! The SRB's CoM is the base-fixed point at the composite CoM of the home pose (as the NMPC's model has it).
+//! Solved by [`DenseQp`], statically sized: 30 variables, 18 equality and up to 48 inequality rows.
+
+use crate::dense_qp::{DenseQp, QpInfo, QpOptions, QpStatus};
+use crate::dynamics::{DynamicsError, Kinematics, Model, NQ, NV};
+use crate::friction::FrictionParams;
+use crate::robot::{RobotDescription, LEGS, NUM_JOINTS};
+use crate::rotation::rotation;
+use crate::vec3::{self, M3, V3};
+
+/// QP variables: accelerations and four GRFs.
+pub const NX_WBC: usize = NV + 12;
+/// Equality rows: base dynamics and three per foot.
+pub const NE_WBC: usize = 6 + 12;
+/// Inequality rows: six per stance foot and two per joint.
+pub const NI_WBC: usize = 6 * 4 + 2 * NUM_JOINTS;
+
+/// What the WBC tracks at this instant (world frame throughout).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WbcTargets {
+    /// SRB CoM position, velocity and feed-forward acceleration.
+    pub com: V3<f64>,
+    pub com_vel: V3<f64>,
+    pub com_acc: V3<f64>,
+    /// SRB orientation (ZYX roll, pitch, yaw) and angular velocity (world).
+    pub rpy: V3<f64>,
+    pub omega: V3<f64>,
+    /// Stance flags, FR, FL, RR, RL.
+    pub contact: [bool; 4],
+    /// The NMPC's GRFs (stance feet; swing entries are ignored).
+    pub grf: [V3<f64>; 4],
+    /// Swing-foot position, velocity and acceleration (stance entries are ignored).
+    pub foot: [V3<f64>; 4],
+    pub foot_vel: [V3<f64>; 4],
+    pub foot_acc: [V3<f64>; 4],
+}
+
+/// Gains and weights.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WbcGains {
+    pub kp_com: V3<f64>,
+    pub kd_com: V3<f64>,
+    pub kp_rot: V3<f64>,
+    pub kd_rot: V3<f64>,
+    pub kp_swing: f64,
+    pub kd_swing: f64,
+    /// Damping of residual stance-foot velocity (1/s).
+    pub k_slip: f64,
+    pub w_com: f64,
+    pub w_rot: f64,
+    pub w_swing: f64,
+    pub w_grf: f64,
+    pub w_acc: f64,
+    pub w_tau: f64,
+    /// Joint PD gains sent with the torques, for stance and swing legs.
+    pub kp_stance: f64,
+    pub kd_stance: f64,
+    pub kp_swing_joint: f64,
+    pub kd_swing_joint: f64,
+}
+
+impl Default for WbcGains {
+    fn default() -> Self {
+        WbcGains {
+            kp_com: [100.0, 100.0, 150.0],
+            kd_com: [20.0, 20.0, 25.0],
+            kp_rot: [150.0, 150.0, 100.0],
+            kd_rot: [20.0, 20.0, 15.0],
+            kp_swing: 400.0,
+            kd_swing: 40.0,
+            k_slip: 10.0,
+            w_com: 10.0,
+            w_rot: 10.0,
+            w_swing: 10.0,
+            w_grf: 1e-3,
+            w_acc: 1e-4,
+            w_tau: 1e-5,
+            kp_stance: 0.0,
+            kd_stance: 1.0,
+            kp_swing_joint: 20.0,
+            kd_swing_joint: 1.0,
+        }
+    }
+}
+
+/// One motor's command in the Go2's low-level form: `τ = τ_ff + kp (q_des − q) + kd (q̇_des − q̇)`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct JointCommand {
+    pub tau_ff: f64,
+    pub q_des: f64,
+    pub qd_des: f64,
+    pub kp: f64,
+    pub kd: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum WbcError {
+    Dynamics(DynamicsError),
+    /// A target is NaN or infinite.
+    NonFiniteTarget,
+}
+
+/// The controller of one robot, with its model and QP workspace.
+#[derive(Clone, Debug)]
+pub struct Wbc {
+    model: Model,
+    pub gains: WbcGains,
+    pub friction: FrictionParams,
+    /// Torque limits by motor index.
+    tau_max: [f64; NUM_JOINTS],
+    /// The SRB CoM in the base frame.
+    com_base: V3<f64>,
+    /// Control period (s): desired joint positions and velocities are the QP's accelerations integrated
+    /// over it.
+    pub dt: f64,
+    pub options: QpOptions,
+    gravity: f64,
+    qp: DenseQp<NX_WBC, NE_WBC, NI_WBC>,
+}
+
+/// What a step returns beside the commands.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WbcInfo {
+    pub qp: QpInfo,
+    /// Joint torques of the solution (before PD terms), by motor index.
+    pub tau: [f64; NUM_JOINTS],
+    /// GRFs of the solution.
+    pub grf: [V3<f64>; 4],
+}
+
+impl Wbc {
+    /// Workspace size in bytes.
+    pub const BYTES: usize = core::mem::size_of::<Wbc>();
+
+    pub fn new(
+        desc: &RobotDescription,
+        gravity: f64,
+        friction: FrictionParams,
+        gains: WbcGains,
+        dt: f64,
+    ) -> Result<Wbc, WbcError> {
+        let model = Model::new(desc, gravity).map_err(WbcError::Dynamics)?;
+        let srb = desc
+            .srb()
+            .map_err(|_| WbcError::Dynamics(DynamicsError::Description))?;
+        let mut tau_max = [0.0; NUM_JOINTS];
+        for leg in LEGS {
+            for j in 0..3 {
+                tau_max[leg.motor_index(j)] = desc.leg(leg).joints[j].torque_limit;
+            }
+        }
+        Ok(Wbc {
+            model,
+            gains,
+            friction,
+            tau_max,
+            com_base: srb.com_base,
+            dt,
+            options: QpOptions::default(),
+            gravity,
+            qp: DenseQp::new(),
+        })
+    }
+
+    /// Targets that hold configuration `q` where it is: the CoM and feet in place, level, at rest, the
+    /// weight `total_mass · g` shared by the stance feet in `contact`.
+    pub fn hold_targets(
+        &self,
+        q: &[f64; NQ],
+        contact: [bool; 4],
+        total_mass: f64,
+    ) -> Result<WbcTargets, WbcError> {
+        let kin = self.model.kinematics(q).map_err(WbcError::Dynamics)?;
+        let com = vec3::add(
+            kin.base().position,
+            vec3::mul(&kin.base().rotation, self.com_base),
+        );
+        let stance = contact.iter().filter(|c| **c).count().max(1) as f64;
+        Ok(WbcTargets {
+            com,
+            com_vel: [0.0; 3],
+            com_acc: [0.0; 3],
+            rpy: [0.0; 3],
+            omega: [0.0; 3],
+            contact,
+            grf: contact.map(|c| {
+                [
+                    0.0,
+                    0.0,
+                    if c {
+                        total_mass * self.gravity / stance
+                    } else {
+                        0.0
+                    },
+                ]
+            }),
+            foot: LEGS.map(|l| kin.foot(l)),
+            foot_vel: [[0.0; 3]; 4],
+            foot_acc: [[0.0; 3]; 4],
+        })
+    }
+
+    /// One control step from the measured configuration `q` and velocity `v` (dynamics-module layout).
+    /// Whatever the QP's status, the commands are finite and within the torque limits; a failed QP
+    /// yields the gravity-free damping command (`τ_ff = 0`, `kp = 0`).
+    pub fn step(
+        &mut self,
+        q: &[f64; NQ],
+        v: &[f64; NV],
+        t: &WbcTargets,
+    ) -> Result<([JointCommand; NUM_JOINTS], WbcInfo), WbcError> {
+        if !targets_finite(t) {
+            return Err(WbcError::NonFiniteTarget);
+        }
+        let kin = self.model.kinematics(q).map_err(WbcError::Dynamics)?;
+        let m = self.model.mass_matrix(&kin);
+        let h = self.model.bias_forces(&kin, v).map_err(WbcError::Dynamics)?;
+        let drifts = self.model.foot_drifts(&kin, v).map_err(WbcError::Dynamics)?;
+        let jac = LEGS.map(|leg| kin.foot_jacobian(leg));
+        self.build(&kin, v, &m, &h, &jac, &drifts, t);
+        let info = self.qp.solve(&self.options);
+        let ok = matches!(info.status, QpStatus::Solved | QpStatus::MaxIterations);
+        let x = self.qp.x;
+        let mut tau = [0.0; NUM_JOINTS];
+        let mut grf = [[0.0; 3]; 4];
+        if ok {
+            for l in 0..4 {
+                grf[l] = [x[NV + 3 * l], x[NV + 3 * l + 1], x[NV + 3 * l + 2]];
+            }
+            for j in 0..NUM_JOINTS {
+                let (row, c) = torque_row_affine(6 + j, &m, &h, &jac);
+                tau[j] = c + row.iter().zip(&x).map(|(r, xi)| r * xi).sum::<f64>();
+            }
+        }
+        let mut cmd = [JointCommand::default(); NUM_JOINTS];
+        for leg in LEGS {
+            let stance = t.contact[leg.index()];
+            for k in 0..3 {
+                let j = leg.motor_index(k);
+                let (qj, vj) = (q[7 + j], v[6 + j]);
+                let acc = if ok { x[6 + j] } else { 0.0 };
+                let (kp, kd) = if !ok {
+                    (0.0, self.gains.kd_stance.max(self.gains.kd_swing_joint))
+                } else if stance {
+                    (self.gains.kp_stance, self.gains.kd_stance)
+                } else {
+                    (self.gains.kp_swing_joint, self.gains.kd_swing_joint)
+                };
+                cmd[j] = JointCommand {
+                    tau_ff: tau[j].clamp(-self.tau_max[j], self.tau_max[j]),
+                    q_des: qj + vj * self.dt + 0.5 * acc * self.dt * self.dt,
+                    qd_des: vj + acc * self.dt,
+                    kp,
+                    kd,
+                };
+            }
+        }
+        Ok((cmd, WbcInfo { qp: info, tau, grf }))
+    }
+
+    /// Fills the QP.
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        &mut self,
+        kin: &Kinematics<f64>,
+        v: &[f64; NV],
+        m: &[[f64; NV]; NV],
+        h: &[f64; NV],
+        jac: &[[[f64; NV]; 3]; 4],
+        drifts: &[V3<f64>; 4],
+        t: &WbcTargets,
+    ) {
+        let g = self.gains;
+        let stance_count = t.contact.iter().filter(|c| **c).count();
+        let ni = 6 * stance_count + 2 * NUM_JOINTS;
+        self.qp.reset(NE_WBC, ni);
+        let qp = &mut self.qp;
+
+        // Equalities: base rows of M a + h − Σ Jᵀ f = 0.
+        for r in 0..6 {
+            qp.a[r][..NV].copy_from_slice(&m[r]);
+            for l in 0..4 {
+                for k in 0..3 {
+                    qp.a[r][NV + 3 * l + k] = -jac[l][k][r];
+                }
+            }
+            qp.b[r] = -h[r];
+        }
+        // Stance feet held (with slip damping); swing feet carry no force.
+        for l in 0..4 {
+            for k in 0..3 {
+                let row = 6 + 3 * l + k;
+                if t.contact[l] {
+                    qp.a[row][..NV].copy_from_slice(&jac[l][k]);
+                    let vel: f64 = (0..NV).map(|c| jac[l][k][c] * v[c]).sum();
+                    qp.b[row] = -drifts[l][k] - g.k_slip * vel;
+                } else {
+                    qp.a[row][NV + 3 * l + k] = 1.0;
+                }
+            }
+        }
+
+        // Cost: ½ w ‖J a + c − a_des‖² adds w JᵀJ to H and w Jᵀ(c − a_des) to g.
+        let base = kin.base();
+        let r = &base.rotation;
+        let omega_b = [v[3], v[4], v[5]];
+        let omega_w = vec3::mul(r, omega_b);
+        // CoM: world acceleration of the base-fixed point com_base.
+        let rc = self.com_base;
+        let vel_b = vec3::add([v[0], v[1], v[2]], vec3::cross(omega_b, rc));
+        let com = vec3::add(base.position, vec3::mul(r, rc));
+        let com_vel = vec3::mul(r, vel_b);
+        let com_drift = vec3::mul(r, vec3::cross(omega_b, vel_b));
+        let mut com_jac = [[0.0; NV]; 3];
+        for row in 0..3 {
+            for c in 0..3 {
+                com_jac[row][c] = r[row][c];
+                // R (α × rc) = −R [rc]× α.
+                let e = [
+                    if c == 0 { 1.0 } else { 0.0 },
+                    if c == 1 { 1.0 } else { 0.0 },
+                    if c == 2 { 1.0 } else { 0.0 },
+                ];
+                com_jac[row][3 + c] = vec3::mul(r, vec3::cross(e, rc))[row];
+            }
+        }
+        for k in 0..3 {
+            let a_des =
+                t.com_acc[k] + g.kp_com[k] * (t.com[k] - com[k]) + g.kd_com[k] * (t.com_vel[k] - com_vel[k]);
+            add_task(qp, g.w_com, &com_jac[k], com_drift[k] - a_des);
+        }
+        // Orientation: world angular acceleration R a_ang toward a PD on the rotation error.
+        let err = rotation_error(&rotation(t.rpy), r);
+        for k in 0..3 {
+            let mut row = [0.0; NV];
+            row[3..6].copy_from_slice(&r[k]);
+            let a_des = g.kp_rot[k] * err[k] + g.kd_rot[k] * (t.omega[k] - omega_w[k]);
+            add_task(qp, g.w_rot, &row, -a_des);
+        }
+        // Swing feet toward their trajectories; GRFs toward the NMPC's.
+        for l in 0..4 {
+            if t.contact[l] {
+                for k in 0..3 {
+                    let i = NV + 3 * l + k;
+                    qp.h[i][i] += g.w_grf;
+                    qp.g[i] -= g.w_grf * t.grf[l][k];
+                }
+            } else {
+                let p = kin.foot(LEGS[l]);
+                for k in 0..3 {
+                    let vel: f64 = (0..NV).map(|c| jac[l][k][c] * v[c]).sum();
+                    let a_des = t.foot_acc[l][k]
+                        + g.kp_swing * (t.foot[l][k] - p[k])
+                        + g.kd_swing * (t.foot_vel[l][k] - vel);
+                    add_task(qp, g.w_swing, &jac[l][k], drifts[l][k] - a_des);
+                }
+            }
+        }
+        // Regularization: accelerations, and torques (rows of M a − Jᵀ f, affine in x).
+        for i in 0..NV {
+            qp.h[i][i] += g.w_acc;
+        }
+        for j in 0..NUM_JOINTS {
+            let (row, c) = torque_row_affine(6 + j, m, h, jac);
+            add_task_full(qp, g.w_tau, &row, c);
+        }
+
+        // Inequalities: friction pyramid and normal-force bounds at stance feet; torque limits.
+        let mut n = 0;
+        let mu = self.friction.mu;
+        for l in 0..4 {
+            if !t.contact[l] {
+                continue;
+            }
+            let (ix, iy, iz) = (NV + 3 * l, NV + 3 * l + 1, NV + 3 * l + 2);
+            for (comp, sign) in [(ix, 1.0), (ix, -1.0), (iy, 1.0), (iy, -1.0)] {
+                // ±f_t − μ fz ≤ 0.
+                qp.c[n][comp] = sign;
+                qp.c[n][iz] = -mu;
+                n += 1;
+            }
+            qp.c[n][iz] = 1.0;
+            qp.d[n] = self.friction.fz_max;
+            n += 1;
+            qp.c[n][iz] = -1.0;
+            n += 1;
+        }
+        for j in 0..NUM_JOINTS {
+            let (row, c) = torque_row_affine(6 + j, m, h, jac);
+            // τ = row·x + c ≤ τ_max and −τ ≤ τ_max.
+            qp.c[n] = row;
+            qp.d[n] = self.tau_max[j] - c;
+            qp.c[n + 1] = row.map(|e| -e);
+            qp.d[n + 1] = self.tau_max[j] + c;
+            n += 2;
+        }
+    }
+}
+
+/// The configuration of a robot standing level at its home pose over the origin, feet on flat ground.
+pub fn home_configuration(desc: &RobotDescription) -> [f64; NQ] {
+    let mut q = [0.0; NQ];
+    q[2] = desc.home_stand_height();
+    q[6] = 1.0;
+    for leg in LEGS {
+        for k in 0..3 {
+            q[7 + leg.motor_index(k)] = desc.home.q[leg.index()][k];
+        }
+    }
+    q
+}
+
+/// Row `r` of `M a + h − Σ Jᵀ f` as `(coefficients on x, constant)`.
+fn torque_row_affine(
+    r: usize,
+    m: &[[f64; NV]; NV],
+    h: &[f64; NV],
+    jac: &[[[f64; NV]; 3]; 4],
+) -> ([f64; NX_WBC], f64) {
+    let mut row = [0.0; NX_WBC];
+    row[..NV].copy_from_slice(&m[r]);
+    for l in 0..4 {
+        for k in 0..3 {
+            row[NV + 3 * l + k] = -jac[l][k][r];
+        }
+    }
+    (row, h[r])
+}
+
+/// Adds `½ w (j·a + c)²` over the acceleration variables.
+fn add_task(qp: &mut DenseQp<NX_WBC, NE_WBC, NI_WBC>, w: f64, j: &[f64; NV], c: f64) {
+    for a in 0..NV {
+        if j[a] == 0.0 {
+            continue;
+        }
+        for b in 0..=a {
+            qp.h[a][b] += w * j[a] * j[b];
+        }
+        qp.g[a] += w * j[a] * c;
+    }
+}
+
+/// Adds `½ w (row·x + c)²` over all variables.
+fn add_task_full(qp: &mut DenseQp<NX_WBC, NE_WBC, NI_WBC>, w: f64, row: &[f64; NX_WBC], c: f64) {
+    for a in 0..NX_WBC {
+        if row[a] == 0.0 {
+            continue;
+        }
+        for b in 0..=a {
+            qp.h[a][b] += w * row[a] * row[b];
+        }
+        qp.g[a] += w * row[a] * c;
+    }
+}
+
+/// The rotation vector (world frame) that turns `r` into `r_des`, for small errors: the vee of the
+/// antisymmetric part of `r_des rᵀ`, scaled so that it equals the angle for small angles.
+fn rotation_error(r_des: &M3<f64>, r: &M3<f64>) -> V3<f64> {
+    let e = vec3::mat_mul(r_des, &vec3::transpose(r));
+    [
+        0.5 * (e[2][1] - e[1][2]),
+        0.5 * (e[0][2] - e[2][0]),
+        0.5 * (e[1][0] - e[0][1]),
+    ]
+}
+
+fn targets_finite(t: &WbcTargets) -> bool {
+    let vs = [t.com, t.com_vel, t.com_acc, t.rpy, t.omega];
+    vs.iter()
+        .flatten()
+        .chain(t.grf.iter().flatten())
+        .chain(t.foot.iter().flatten())
+        .chain(t.foot_vel.iter().flatten())
+        .chain(t.foot_acc.iter().flatten())
+        .all(|x| x.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn standing() -> (RobotDescription, [f64; NQ], Wbc) {
+        let desc = RobotDescription::go2();
+        let friction = FrictionParams {
+            mu: 0.6,
+            fz_max: 150.0,
+        };
+        let wbc = Wbc::new(&desc, 9.81, friction, WbcGains::default(), 0.002).unwrap();
+        (desc, home_configuration(&desc), wbc)
+    }
+
+    fn hold(wbc: &Wbc, q: &[f64; NQ], weight: f64) -> WbcTargets {
+        wbc.hold_targets(q, [true; 4], weight / 9.81).unwrap()
+    }
+
+    /// Standing still at the home pose: the QP holds the robot (base accelerations within 1e-3 m/s² of zero —
+    /// the tasks are soft, and the torque regularization pulls a little), Newton's law holds exactly for
+    /// the whole robot, the torques balance gravity and stay within the limits.
+    #[test]
+    fn holds_a_standing_robot() {
+        let (desc, q, mut wbc) = standing();
+        let weight = desc.total_mass() * 9.81;
+        let t = hold(&wbc, &q, weight);
+        let (cmd, info) = wbc.step(&q, &[0.0; NV], &t).unwrap();
+        assert_eq!(info.qp.status, QpStatus::Solved, "{info:?}");
+        // The base barely accelerates (the joints follow it through the held feet).
+        let a = &wbc.qp.x[..NV];
+        assert!(a[..6].iter().all(|x| x.abs() < 1e-3), "{a:?}");
+        // Vertical momentum balance of the whole robot: Σ fz − m g = m × (CoM vertical acceleration). The base
+        // is level and at rest, so the whole-robot CoM acceleration is the CoM row of M a over m.
+        let kin = wbc.model.kinematics(&q).unwrap();
+        let m = wbc.model.mass_matrix(&kin);
+        let fz: f64 = info.grf.iter().map(|f| f[2]).sum();
+        let momentum_rate: f64 = (0..NV).map(|c| m[2][c] * a[c]).sum();
+        assert!(
+            (fz - weight - momentum_rate).abs() < 1e-6,
+            "{fz} − {weight} vs {momentum_rate}"
+        );
+        assert!((fz - weight).abs() < 1e-4 * weight, "{fz} vs {weight}");
+        // The torques are the joint rows of M a + h − Jᵀ f.
+        let h = wbc.model.bias_forces(&kin, &[0.0; NV]).unwrap();
+        for leg in LEGS {
+            let jac = kin.foot_jacobian(leg);
+            for k in 0..3 {
+                let j = leg.motor_index(k);
+                let inertial: f64 = (0..NV).map(|c| m[6 + j][c] * a[c]).sum();
+                let statics = inertial + h[6 + j]
+                    - (0..3)
+                        .map(|r| jac[r][6 + j] * info.grf[leg.index()][r])
+                        .sum::<f64>();
+                assert!(
+                    (info.tau[j] - statics).abs() < 1e-6,
+                    "joint {j}: {} vs {statics}",
+                    info.tau[j]
+                );
+                assert!(cmd[j].tau_ff.abs() <= wbc.tau_max[j]);
+            }
+        }
+    }
+
+    /// A CoM target far above asks for more than the motors give (with fz_max lifted so that the torques
+    /// bind first): the torques stop at their limits and the forces stay inside the friction pyramid.
+    #[test]
+    fn respects_torque_limits_and_friction() {
+        let (desc, q, mut wbc) = standing();
+        wbc.friction.fz_max = 2000.0;
+        let mut t = hold(&wbc, &q, desc.total_mass() * 9.81);
+        t.com[2] += 0.5;
+        let (_, info) = wbc.step(&q, &[0.0; NV], &t).unwrap();
+        assert!(matches!(info.qp.status, QpStatus::Solved), "{info:?}");
+        let limit_hit = (0..NUM_JOINTS).any(|j| (info.tau[j].abs() - wbc.tau_max[j]).abs() < 1e-4);
+        assert!(limit_hit, "no torque at its limit: {:?}", info.tau);
+        for j in 0..NUM_JOINTS {
+            assert!(info.tau[j].abs() <= wbc.tau_max[j] + 1e-6);
+        }
+        for f in info.grf {
+            assert!(f[2] >= -1e-9 && f[2] <= wbc.friction.fz_max + 1e-6);
+            assert!(f[0].abs() <= 0.6 * f[2] + 1e-6 && f[1].abs() <= 0.6 * f[2] + 1e-6);
+        }
+    }
+
+    /// A swing foot carries no force and the others hold the robot; bad targets are refused.
+    #[test]
+    fn swing_feet_carry_nothing_and_bad_targets_are_refused() {
+        let (desc, q, mut wbc) = standing();
+        let mut t = hold(&wbc, &q, desc.total_mass() * 9.81);
+        t.contact = [true, false, false, true];
+        t.foot[1][2] += 0.05;
+        let (cmd, info) = wbc.step(&q, &[0.0; NV], &t).unwrap();
+        assert!(
+            matches!(info.qp.status, QpStatus::Solved | QpStatus::MaxIterations),
+            "{info:?}"
+        );
+        assert!(info.grf[1].iter().chain(&info.grf[2]).all(|f| f.abs() < 1e-9));
+        assert!(cmd.iter().all(|c| c.tau_ff.is_finite() && c.q_des.is_finite()));
+        t.com[0] = f64::NAN;
+        assert_eq!(
+            wbc.step(&q, &[0.0; NV], &t).err(),
+            Some(WbcError::NonFiniteTarget)
+        );
+    }
+}
