@@ -63,7 +63,7 @@ pub struct QpInfo {
 /// Problem data and workspace for up to `N` variables, `ME` equality and `MI` inequality rows.
 #[derive(Clone, Debug)]
 pub struct DenseQp<const N: usize, const ME: usize, const MI: usize> {
-    /// Hessian (only the lower triangle is read; symmetric).
+    /// Hessian: the lower triangle is read, and [`DenseQp::solve`] copies it onto the upper one.
     pub h: [[f64; N]; N],
     pub g: [f64; N],
     pub a: [[f64; N]; ME],
@@ -82,8 +82,8 @@ pub struct DenseQp<const N: usize, const ME: usize, const MI: usize> {
     // Workspace.
     /// Orthogonal factor of `Aᵀ = Q R`, stored by columns of `Q` as rows (`qt[j]` is column `j`).
     qt: [[f64; N]; N],
-    /// `Aᵀ` being reduced to `R` (rows of `Aᵀ`).
-    at: [[f64; ME]; N],
+    /// `A` being reduced: its rows are the columns of `Aᵀ`, which end as `R`'s columns.
+    aw: [[f64; N]; ME],
     /// Reduced Hessian `Zᵀ H Z`, its Newton matrix, and `H Z` (rows of `(H Z)ᵀ`).
     hr: [[f64; N]; N],
     phi: [[f64; N]; N],
@@ -124,7 +124,7 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
             z: [0.0; MI],
             s: [0.0; MI],
             qt: [[0.0; N]; N],
-            at: [[0.0; ME]; N],
+            aw: [[0.0; N]; ME],
             hr: [[0.0; N]; N],
             phi: [[0.0; N]; N],
             hzt: [[0.0; N]; N],
@@ -161,6 +161,11 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
         let (ne, ni) = (self.ne, self.ni);
         if ne > ME || ni > MI || ne > N || !self.finite() {
             return fail(QpStatus::InvalidInput);
+        }
+        for i in 0..N {
+            for j in 0..i {
+                self.h[j][i] = self.h[i][j];
+            }
         }
         if !self.eliminate_equalities() {
             return fail(QpStatus::DependentEqualities);
@@ -202,57 +207,62 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
             && self.d[..self.ni].iter().all(|v| v.is_finite())
     }
 
-    /// Householder QR of `Aᵀ` (N × ne): `Q` accumulated explicitly, `R` left in `at`; then the particular
-    /// solution `x_p = Y R⁻ᵀ b`. False if `R` has a (relatively) zero pivot.
+    /// Householder QR of `Aᵀ` (N × ne): `Q` accumulated explicitly (as `Qᵀ`, rows), `R` left in `aw`
+    /// (`R[i][j] = aw[j][i]`, `i ≤ j`: column `j` of `Aᵀ` is row `j` of `A`, so every pass runs along rows);
+    /// then the particular solution `x_p = Y R⁻ᵀ b`. False if `R` has a (relatively) zero pivot.
     fn eliminate_equalities(&mut self) -> bool {
         let ne = self.ne;
+        self.aw[..ne].copy_from_slice(&self.a[..ne]);
         for i in 0..N {
-            for k in 0..ne {
-                self.at[i][k] = self.a[k][i];
-            }
             self.qt[i] = [0.0; N];
             self.qt[i][i] = 1.0;
         }
         let mut largest: f64 = 0.0;
         for k in 0..ne {
-            // Reflector v (rows k..N) mapping column k below the diagonal to zero.
-            let norm = libm::sqrt((k..N).map(|i| self.at[i][k] * self.at[i][k]).sum::<f64>());
+            // Reflector v (entries k..N) mapping column k of Aᵀ below the diagonal to zero.
+            let norm = libm::sqrt(dot(&self.aw[k][k..], &self.aw[k][k..]));
             largest = largest.max(norm);
-            if !(norm > 1e-12 * largest.max(1e-300)) || !norm.is_finite() {
+            if norm <= 1e-12 * largest.max(1e-300) || !norm.is_finite() {
                 return false;
             }
-            let alpha = if self.at[k][k] > 0.0 { -norm } else { norm };
+            let alpha = if self.aw[k][k] > 0.0 { -norm } else { norm };
             let mut v = [0.0; N];
-            for i in k..N {
-                v[i] = self.at[i][k];
-            }
+            v[k..].copy_from_slice(&self.aw[k][k..]);
             v[k] -= alpha;
-            let vv: f64 = (k..N).map(|i| v[i] * v[i]).sum();
+            let vv = dot(&v[k..], &v[k..]);
             if vv > 0.0 {
-                // Apply H = I − 2 v vᵀ / vᵀv to the remaining columns of Aᵀ and accumulate Q ← Q H.
+                // H = I − 2 v vᵀ / vᵀv on the remaining columns of Aᵀ ...
                 for j in k..ne {
-                    let t = 2.0 * (k..N).map(|i| v[i] * self.at[i][j]).sum::<f64>() / vv;
-                    for i in k..N {
-                        self.at[i][j] -= t * v[i];
+                    let t = 2.0 * dot(&v[k..], &self.aw[j][k..]) / vv;
+                    for (a, vi) in self.aw[j][k..].iter_mut().zip(&v[k..]) {
+                        *a -= t * vi;
                     }
                 }
-                for row in 0..N {
-                    // Column `row` of Qᵀ is row `row` of Q: Q[row][i] = qt[i][row].
-                    let t = 2.0 * (k..N).map(|i| self.qt[i][row] * v[i]).sum::<f64>() / vv;
-                    for i in k..N {
-                        self.qt[i][row] -= t * v[i];
+                // ... and Qᵀ = H_ne ⋯ H_1 from the left: Qᵀ ← Qᵀ − v (2 vᵀ Qᵀ / vᵀv), row by row.
+                let mut t = [0.0; N];
+                for i in k..N {
+                    for (tc, qc) in t.iter_mut().zip(&self.qt[i]) {
+                        *tc += v[i] * qc;
+                    }
+                }
+                for i in k..N {
+                    let f = 2.0 * v[i] / vv;
+                    for (qc, tc) in self.qt[i].iter_mut().zip(&t) {
+                        *qc -= f * tc;
                     }
                 }
             }
         }
-        // Rᵀ u = b (forward substitution), x_p = Y u.
+        // Rᵀ u = b (forward substitution: Rᵀ[k][j] = aw[k][j]), x_p = Y u.
         let mut u = [0.0; N];
         for k in 0..ne {
-            let s: f64 = (0..k).map(|j| self.at[j][k] * u[j]).sum();
-            u[k] = (self.b[k] - s) / self.at[k][k];
+            u[k] = (self.b[k] - dot(&self.aw[k][..k], &u[..k])) / self.aw[k][k];
         }
-        for i in 0..N {
-            self.xp[i] = (0..ne).map(|k| self.qt[k][i] * u[k]).sum();
+        self.xp = [0.0; N];
+        for k in 0..ne {
+            for (x, q) in self.xp.iter_mut().zip(&self.qt[k]) {
+                *x += q * u[k];
+            }
         }
         true
     }
@@ -261,16 +271,15 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
     fn reduce(&mut self) {
         let (ne, ni) = (self.ne, self.ni);
         let nz = N - ne;
-        // (H Z)ᵀ row j = H z_j (H symmetric, lower triangle read).
+        // (H Z)ᵀ row j = H z_j (H is symmetric by now).
         for j in 0..nz {
-            let zj = &self.qt[ne + j];
             for i in 0..N {
-                self.hzt[j][i] = (0..N).map(|k| self.hsym(i, k) * zj[k]).sum();
+                self.hzt[j][i] = dot(&self.h[i], &self.qt[ne + j]);
             }
         }
         for i in 0..nz {
             for j in 0..=i {
-                let v: f64 = (0..N).map(|k| self.qt[ne + i][k] * self.hzt[j][k]).sum();
+                let v = dot(&self.qt[ne + i], &self.hzt[j]);
                 self.hr[i][j] = v;
                 self.hr[j][i] = v;
             }
@@ -278,28 +287,19 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
         let mut grad = self.g;
         let mut j0 = 0.0;
         for i in 0..N {
-            let hx: f64 = (0..N).map(|k| self.hsym(i, k) * self.xp[k]).sum();
+            let hx = dot(&self.h[i], &self.xp);
             grad[i] += hx;
             j0 += self.xp[i] * (0.5 * hx + self.g[i]);
         }
         self.j0 = j0;
         for j in 0..nz {
-            self.gr[j] = (0..N).map(|k| self.qt[ne + j][k] * grad[k]).sum();
+            self.gr[j] = dot(&self.qt[ne + j], &grad);
         }
         for r in 0..ni {
-            let cxp: f64 = (0..N).map(|k| self.c[r][k] * self.xp[k]).sum();
-            self.dr[r] = self.d[r] - cxp;
+            self.dr[r] = self.d[r] - dot(&self.c[r], &self.xp);
             for j in 0..nz {
-                self.cr[r][j] = (0..N).map(|k| self.c[r][k] * self.qt[ne + j][k]).sum();
+                self.cr[r][j] = dot(&self.c[r], &self.qt[ne + j]);
             }
-        }
-    }
-
-    fn hsym(&self, i: usize, j: usize) -> f64 {
-        if j <= i {
-            self.h[i][j]
-        } else {
-            self.h[j][i]
         }
     }
 
@@ -358,12 +358,11 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
             self.phi = self.hr;
             for r in 0..ni {
                 let q = self.z[r] / self.s[r];
-                for i in 0..nz {
-                    let ci = q * self.cr[r][i];
-                    if ci != 0.0 {
-                        for j in 0..=i {
-                            self.phi[i][j] += ci * self.cr[r][j];
-                        }
+                let cr = &self.cr[r][..nz];
+                for (i, phi) in self.phi[..nz].iter_mut().enumerate() {
+                    let ci = q * cr[i];
+                    for (p, c) in phi[..=i].iter_mut().zip(cr) {
+                        *p += ci * c;
                     }
                 }
             }
@@ -462,15 +461,15 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
             t[k] = -(0..N).map(|i| self.qt[k][i] * grad[i]).sum::<f64>();
         }
         for k in (0..ne).rev() {
-            let s: f64 = (k + 1..ne).map(|j| self.at[k][j] * self.y[j]).sum();
-            self.y[k] = (t[k] - s) / self.at[k][k];
+            let s: f64 = (k + 1..ne).map(|j| self.aw[j][k] * self.y[j]).sum();
+            self.y[k] = (t[k] - s) / self.aw[k][k];
         }
     }
 
     fn lagrangian_gradient_without_equalities(&self) -> [f64; N] {
         let mut grad = self.g;
         for i in 0..N {
-            grad[i] += (0..N).map(|k| self.hsym(i, k) * self.x[k]).sum::<f64>();
+            grad[i] += dot(&self.h[i], &self.x);
         }
         for r in 0..self.ni {
             for i in 0..N {
@@ -522,6 +521,10 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
     fn grad_scale(&self) -> f64 {
         self.g.iter().fold(0.0f64, |m, v| m.max(v.abs()))
     }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 #[cfg(test)]
