@@ -3,6 +3,8 @@
 
 pub mod evaluate;
 pub mod instance;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod noise;
 pub mod plant;
 pub mod plot;

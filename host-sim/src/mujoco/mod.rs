@@ -1,0 +1,16 @@
+//! The MuJoCo full-order plant (cargo feature `mujoco`): two robots and the payload as MuJoCo bodies.
+//!
+//! - [`scene`]: the MJCF of the team, generated from a [`tandem_core::robot::RobotDescription`] and the
+//!   payload and mount parameters ([`SceneParams`]): one source of truth with the SRB plant and the NMPC.
+//! - [`sim`]: a thin wrapper over `mujoco-rs` ([`TeamSim`]): load, reset to the keyframe, step, set the 24
+//!   joint torques, read every robot's base and joint state (SDK order) and the payload's, converted to
+//!   tandem's SRB state convention.
+//!
+//! Building needs libmujoco: `source tools/setup-mujoco.sh` (sets `MUJOCO_DYNAMIC_LINK_DIR` for the
+//! build and `LD_LIBRARY_PATH` for running), then `cargo test -p tandem-sim --features mujoco --release`.
+
+pub mod scene;
+pub mod sim;
+
+pub use scene::{SceneError, SceneParams};
+pub use sim::{BodyState, RobotState, SimError, TeamSim};
