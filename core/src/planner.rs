@@ -134,6 +134,56 @@ impl Planner {
         (x[o] - self.line.start[0]) * d[0] + (x[o + 1] - self.line.start[1]) * d[1]
     }
 
+    /// Raibert foothold of `leg` of `robot` for a touchdown `ahead` ticks after the state `x` was measured,
+    /// with the CoM carried there at the reference velocity `v_ref`.
+    fn landing(&self, robot: usize, leg: usize, x: &[f64; NX], ahead: u64, v_ref: [f64; 2]) -> [f64; 3] {
+        let ts = self.model.team.ts;
+        let o = state_offset(robot);
+        let dt = ahead as f64 * ts;
+        let at = [x[o] + v_ref[0] * dt, x[o + 1] + v_ref[1] * dt];
+        let v = [x[o + 6], x[o + 7]];
+        self.footholds
+            .foothold(leg, at, x[o + 5], v, v_ref, self.gait.stance_s(ts))
+    }
+
+    /// Where a foot in the air at tick `tick` will land, and on which tick: the Raibert foothold of its
+    /// next touchdown (the swing target of a whole-body controller). `None` while the foot is on the
+    /// ground.
+    pub fn swing_target(
+        &self,
+        tick: u64,
+        x: &[f64; NX],
+        robot: usize,
+        leg: usize,
+    ) -> Option<([f64; 3], u64)> {
+        if self.gait.contact(robot, leg, tick) {
+            return None;
+        }
+        let touchdown =
+            (tick + 1..=tick + 2 * self.gait.half_period + 1).find(|&t| self.gait.contact(robot, leg, t))?;
+        let (d, len) = self.line.direction();
+        let moving = tick >= self.gait.stand && self.progress.is_some_and(|s| s < len);
+        let speed = if moving { self.line.v_des } else { 0.0 };
+        Some((
+            self.landing(robot, leg, x, touchdown - tick, [speed * d[0], speed * d[1]]),
+            touchdown,
+        ))
+    }
+
+    /// Moves the foothold of a foot that has been standing since before `tick` to where it was measured: a
+    /// full-order plant knows where a foot really landed. A foot that touches down on `tick` itself (its
+    /// foothold is latched by [`Planner::problem`]) or is in the air is left alone.
+    pub fn correct_stance_foot(&mut self, tick: u64, robot: usize, leg: usize, measured: [f64; 3]) {
+        if self.progress.is_some() && self.gait.stance_start(robot, leg, tick).is_some_and(|s| s < tick) {
+            self.feet[robot][leg] = measured;
+        }
+    }
+
+    /// Where the stance feet of the current (or last) stance of every foot are.
+    pub fn stance_feet(&self) -> &[[[f64; 3]; LEGS]; ROBOTS] {
+        &self.feet
+    }
+
     /// The NMPC problem of tick `tick` with measured state `x`. The first call places every foot at its
     /// nominal point under the measured robot; later touchdowns latch the Raibert foothold of their tick.
     pub fn problem(&mut self, tick: u64, x: &[f64; NX]) -> Problem {
@@ -156,34 +206,28 @@ impl Planner {
             *r = self.reference_at(s.min(len), speed);
         }
 
-        let stance_s = self.gait.stance_s(ts);
         let mut stages = [Stance {
             contact: [[false; LEGS]; ROBOTS],
             feet: [[[0.0; 3]; LEGS]; ROBOTS],
         }; HORIZON];
         for i in 0..ROBOTS {
             let o = state_offset(i);
-            let com = [x[o], x[o + 1]];
-            let v = [x[o + 6], x[o + 7]];
-            let yaw = x[o + 5];
             for l in 0..LEGS {
-                let landing = |ahead: u64, v_ref: [f64; 2]| {
-                    let dt = ahead as f64 * ts;
-                    let at = [com[0] + v_ref[0] * dt, com[1] + v_ref[1] * dt];
-                    self.footholds.foothold(l, at, yaw, v, v_ref, stance_s)
-                };
                 let v_ref0 = [xref[0][o + 6], xref[0][o + 7]];
                 if first {
-                    self.feet[i][l] = self.footholds.foothold(l, com, yaw, [0.0; 2], [0.0; 2], 0.0);
+                    let com = [x[o], x[o + 1]];
+                    self.feet[i][l] = self.footholds.foothold(l, com, x[o + 5], [0.0; 2], [0.0; 2], 0.0);
                 } else if self.gait.stance_start(i, l, tick) == Some(tick) {
-                    self.feet[i][l] = landing(0, v_ref0);
+                    self.feet[i][l] = self.landing(i, l, x, 0, v_ref0);
                 }
                 for (k, stage) in stages.iter_mut().enumerate() {
                     let t = tick + k as u64;
                     let start = self.gait.stance_start(i, l, t);
                     stage.contact[i][l] = start.is_some();
                     stage.feet[i][l] = match start {
-                        Some(s) if s > tick => landing(s - tick, [xref[k][o + 6], xref[k][o + 7]]),
+                        Some(s) if s > tick => {
+                            self.landing(i, l, x, s - tick, [xref[k][o + 6], xref[k][o + 7]])
+                        }
                         _ => self.feet[i][l],
                     };
                 }

@@ -49,6 +49,10 @@ pub struct WbcTargets {
     pub foot: [V3<f64>; 4],
     pub foot_vel: [V3<f64>; 4],
     pub foot_acc: [V3<f64>; 4],
+    /// The wrench the payload exerts on the robot at its mount point (the NMPC's interaction wrench):
+    /// force and torque, world frame. Zero for a robot on its own.
+    pub mount_force: V3<f64>,
+    pub mount_torque: V3<f64>,
 }
 
 /// Gains and weights.
@@ -126,6 +130,9 @@ pub struct Wbc {
     tau_max: [f64; NUM_JOINTS],
     /// The SRB CoM in the base frame.
     com_base: V3<f64>,
+    /// The payload mount in the base frame, where [`WbcTargets::mount_force`] acts (at the CoM until
+    /// [`Wbc::set_mount`]).
+    mount_base: V3<f64>,
     /// Control period (s): desired joint positions and velocities are the QP's accelerations integrated
     /// over it.
     pub dt: f64,
@@ -171,11 +178,17 @@ impl Wbc {
             friction,
             tau_max,
             com_base: srb.com_base,
+            mount_base: srb.com_base,
             dt,
             options: QpOptions::default(),
             gravity,
             qp: DenseQp::new(),
         })
+    }
+
+    /// Places the payload mount at `robot_mount` from the SRB CoM, body frame (the NMPC's `m_R`).
+    pub fn set_mount(&mut self, robot_mount: V3<f64>) {
+        self.mount_base = vec3::add(self.com_base, robot_mount);
     }
 
     /// Targets that hold configuration `q` where it is: the CoM and feet in place, level, at rest, the
@@ -213,6 +226,8 @@ impl Wbc {
             foot: LEGS.map(|l| kin.foot(l)),
             foot_vel: [[0.0; 3]; 4],
             foot_acc: [[0.0; 3]; 4],
+            mount_force: [0.0; 3],
+            mount_torque: [0.0; 3],
         })
     }
 
@@ -233,6 +248,16 @@ impl Wbc {
         let h = self.model.bias_forces(&kin, v).map_err(WbcError::Dynamics)?;
         let drifts = self.model.foot_drifts(&kin, v).map_err(WbcError::Dynamics)?;
         let jac = LEGS.map(|leg| kin.foot_jacobian(leg));
+        // The payload's wrench as generalized forces: on the base only, `(Rᵀ F, r × Rᵀ F + Rᵀ T)`; it enters
+        // the dynamics as `M a + h = Sᵀ τ + Σ Jᵀ f + ext`, so below `h − ext` plays the part of `h`.
+        let r = &kin.base().rotation;
+        let f_b = vec3::mul_t(r, t.mount_force);
+        let t_b = vec3::add(vec3::cross(self.mount_base, f_b), vec3::mul_t(r, t.mount_torque));
+        let mut h = h;
+        for c in 0..3 {
+            h[c] -= f_b[c];
+            h[3 + c] -= t_b[c];
+        }
         self.build(&kin, v, &m, &h, &jac, &drifts, t);
         let info = self.qp.solve(&self.options);
         let ok = matches!(info.status, QpStatus::Solved | QpStatus::MaxIterations);
@@ -481,7 +506,15 @@ fn rotation_error(r_des: &M3<f64>, r: &M3<f64>) -> V3<f64> {
 }
 
 fn targets_finite(t: &WbcTargets) -> bool {
-    let vs = [t.com, t.com_vel, t.com_acc, t.rpy, t.omega];
+    let vs = [
+        t.com,
+        t.com_vel,
+        t.com_acc,
+        t.rpy,
+        t.omega,
+        t.mount_force,
+        t.mount_torque,
+    ];
     vs.iter()
         .flatten()
         .chain(t.grf.iter().flatten())

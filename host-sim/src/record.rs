@@ -75,6 +75,12 @@ pub struct StepRecord {
     pub relaxed_rows: usize,
     /// Largest mount-point mismatch in the plant over this tick, before its drift projection (m).
     pub mount_error: f64,
+    /// Full-order plants: trunk (base) height of each robot at the end of the tick (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trunk_z: Option<[f64; 2]>,
+    /// Full-order plants: the largest |torque| of each joint over the tick, per robot (N m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tau_max: Option<[[f64; 12]; 2]>,
 }
 
 /// Writes a log: the header on the first line, then one record per line.

@@ -3,7 +3,7 @@
 //! per tick and the summary of the run.
 
 use crate::noise::Rng;
-use crate::plant::{Plant, PlantParams};
+use crate::plant::{Grfs, Plant, PlantParams, Pushes, TickReport};
 use crate::record::{write_log, ObstacleInfo, PushWindow, RunHeader, StepRecord, BODY_NAMES};
 use crate::scenario::{dist, Scenario};
 use crate::solution::SolveMs;
@@ -17,6 +17,7 @@ use tandem_core::barrier::{h_body, CbfParams};
 use tandem_core::gait::{Footholds, Trot};
 use tandem_core::nmpc::{Nmpc, Options, Start, Status};
 use tandem_core::planner::{nominal_feet, stand_height, team_pose, Line, Planner};
+use tandem_core::problem::{Problem, Trajectory};
 use tandem_core::reconstruct::payload_state;
 use tandem_core::team::{grf_offset, lambda_offset, state_offset, NX, PAYLOAD, ROBOTS};
 
@@ -74,41 +75,58 @@ pub struct Summary {
     pub aborted: Option<String>,
 }
 
+/// One tick of the loop, as a plant carries it out.
+pub struct TickContext<'a> {
+    pub tick: u64,
+    pub problem: &'a Problem,
+    pub plan: &'a Trajectory,
+    pub planner: &'a Planner,
+    /// The GRFs to apply (the plan's first, or the last good ones after a failed solve).
+    pub grf: &'a Grfs,
+    /// The state the plan started from.
+    pub measured: &'a [f64; NX],
+}
+
+/// What the closed loop needs of a plant: the true team state and one NMPC tick carried out.
+pub trait TeamPlant {
+    fn state(&self) -> [f64; NX];
+    /// Runs the plant for one tick of `ts` seconds, pushes as a function of time.
+    fn advance(&mut self, ts: f64, ctx: &TickContext, push: &dyn Fn(f64) -> Pushes) -> Result<TickReport>;
+    /// Measured contact points of the feet, where a plant knows better than the planner where they landed.
+    fn feet(&self) -> Option<[[[f64; 3]; 4]; ROBOTS]> {
+        None
+    }
+    /// Trunk heights and the largest joint torque magnitude per robot over the last tick (full-order plants).
+    fn trunk_and_torques(&self) -> Option<([f64; ROBOTS], [[f64; 12]; ROBOTS])> {
+        None
+    }
+}
+
+impl TeamPlant for Plant {
+    fn state(&self) -> [f64; NX] {
+        *Plant::state(self)
+    }
+
+    fn advance(&mut self, ts: f64, ctx: &TickContext, push: &dyn Fn(f64) -> Pushes) -> Result<TickReport> {
+        Ok(Plant::advance(self, ts, &ctx.problem.stages[0], ctx.grf, push)?)
+    }
+}
+
 pub struct RunOutput {
     pub header: RunHeader,
     pub steps: Vec<StepRecord>,
     pub summary: Summary,
 }
 
-/// Runs `scenario`; `on_tick(done, total)` after every tick (a progress bar).
+/// Runs `scenario` on the SRB plant; `on_tick(done, total)` after every tick (a progress bar).
 pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<RunOutput> {
-    let desc = scenario.robot.description();
-    let srb = desc
-        .srb()
-        .map_err(|e| anyhow::anyhow!("robot description: {e:?}"))?;
-    let model = scenario.controller_model(srb.params, TS)?;
+    let (desc, srb) = robot(scenario)?;
     let truth = scenario.plant_team(srb.params, TS)?;
-    let height = stand_height(&desc, &srb);
-    // `h` as the scenario defines safety (the NMPC's rows may carry a margin on top).
-    let safety = CbfParams {
-        d_thr: scenario.d_thr,
-        ..model.cbf
-    };
-    let obstacles: heapless::Vec<[f64; 2], { tandem_core::problem::MAX_OBSTACLES }> =
-        scenario.obstacles.iter().map(|o| o.xy).collect();
-
-    let x_start = team_pose(
-        &truth,
-        scenario.start.payload_xy,
-        scenario.start.yaw,
-        height,
-        [0.0; 2],
-    );
-    let start_inside_margin = check_start(scenario, &x_start)?;
+    let x_start = start_pose(scenario, &truth, stand_height(&desc, &srb));
     let mut plant = Plant::new(
         PlantParams {
             team: truth,
-            friction: model.friction,
+            friction: scenario.controller_model(srb.params, TS)?.friction,
             dt: scenario.plant.dt.unwrap_or(1e-3),
             grf_delay_s: scenario.plant.grf_delay_s,
             grf_lag_s: scenario.plant.grf_lag_s,
@@ -116,8 +134,39 @@ pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<Run
         x_start,
     )
     .context("setting up the plant")?;
+    run_on(scenario, &mut plant, on_tick)
+}
+
+/// The robot description of a scenario and its SRB.
+pub fn robot(
+    scenario: &Scenario,
+) -> Result<(
+    tandem_core::robot::RobotDescription,
+    tandem_core::robot::DerivedSrb,
+)> {
+    let desc = scenario.robot.description();
+    let srb = desc
+        .srb()
+        .map_err(|e| anyhow::anyhow!("robot description: {e:?}"))?;
+    Ok((desc, srb))
+}
+
+/// The team's start: level, at rest, the payload at `start.payload_xy` with yaw `start.yaw`.
+pub fn start_pose(scenario: &Scenario, team: &tandem_core::team::TeamParams, height: f64) -> [f64; NX] {
+    team_pose(
+        team,
+        scenario.start.payload_xy,
+        scenario.start.yaw,
+        height,
+        [0.0; 2],
+    )
+}
+
+/// The planner a scenario asks for.
+pub fn planner(scenario: &Scenario, model: tandem_core::problem::ModelParams) -> Result<Planner> {
+    let (desc, srb) = robot(scenario)?;
     let g = &scenario.gait;
-    let mut planner = Planner::new(
+    Ok(Planner::new(
         model,
         Trot::from_seconds(g.period_s, g.stand_s, TS),
         Footholds {
@@ -130,10 +179,28 @@ pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<Run
             goal: scenario.goal.payload_xy,
             v_des: scenario.v_des,
             lead: scenario.controller.lead_m,
-            robot_height: height,
+            robot_height: stand_height(&desc, &srb),
         },
-        obstacles,
-    );
+        scenario.obstacles.iter().map(|o| o.xy).collect(),
+    ))
+}
+
+/// Runs `scenario` in closed loop on `plant`.
+pub fn run_on(
+    scenario: &Scenario,
+    plant: &mut dyn TeamPlant,
+    on_tick: &mut dyn FnMut(u64, u64),
+) -> Result<RunOutput> {
+    let (desc, srb) = robot(scenario)?;
+    let model = scenario.controller_model(srb.params, TS)?;
+    let height = stand_height(&desc, &srb);
+    // `h` as the scenario defines safety (the NMPC's rows may carry a margin on top).
+    let safety = CbfParams {
+        d_thr: scenario.d_thr,
+        ..model.cbf
+    };
+    let start_inside_margin = check_start(scenario, &plant.state())?;
+    let mut planner = planner(scenario, model)?;
     let mut solver = Box::new(Nmpc::new(Options {
         max_iter: scenario.controller.max_iter,
         tol: scenario.controller.tol,
@@ -157,8 +224,15 @@ pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<Run
     let mut aborted = None;
     let wall = Instant::now();
     for tick in 0..ticks {
-        let x = *plant.state();
+        let x = plant.state();
         let x_meas = measure(scenario, &model.team, &x, &mut rng);
+        if let Some(feet) = plant.feet() {
+            for i in 0..ROBOTS {
+                for (l, foot) in feet[i].iter().enumerate() {
+                    planner.correct_stance_foot(tick, i, l, *foot);
+                }
+            }
+        }
         let problem = planner.problem(tick, &x_meas);
         let t0 = Instant::now();
         let info = solver.solve(&problem, if cold { Start::Cold } else { Start::Shifted });
@@ -175,10 +249,18 @@ pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<Run
         }
         cold = failed;
         let t = tick as f64 * TS;
-        let report = match plant.advance(TS, &problem.stages[0], &grf_cmd, &|s| push(s)) {
+        let ctx = TickContext {
+            tick,
+            problem: &problem,
+            plan: &plan,
+            planner: &planner,
+            grf: &grf_cmd,
+            measured: &x_meas,
+        };
+        let report = match plant.advance(TS, &ctx, &|s| push(s)) {
             Ok(r) => r,
             Err(e) => {
-                aborted = Some(format!("plant failed at t = {t:.3} s: {e}"));
+                aborted = Some(format!("plant failed at t = {t:.3} s: {e:#}"));
                 break;
             }
         };
@@ -206,9 +288,11 @@ pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<Run
             status: info.status.as_str().to_string(),
             relaxed_rows: info.relaxed_rows,
             mount_error: report.mount_error,
+            trunk_z: plant.trunk_and_torques().map(|(z, _)| z),
+            tau_max: plant.trunk_and_torques().map(|(_, t)| t),
         });
         on_tick(tick + 1, ticks);
-        if let Some(why) = fallen(plant.state(), height) {
+        if let Some(why) = fallen(&plant.state(), height) {
             aborted = Some(format!("stopped at t = {:.3} s: {why}", t + TS));
             break;
         }
