@@ -1267,6 +1267,8 @@ mod tests {
                     status: "converged".into(),
                     relaxed_rows: 0,
                     mount_error: 1e-4,
+                    trunk_z: None,
+                    tau_max: None,
                 }
             })
             .collect();
