@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite, on a fresh machine: installs what the tests need (the Cortex-M target, QEMU, the
-# Python reference tools), then runs every test of the workspace with the optimized test profile.
+# Python reference tools: CasADi/IPOPT, Pinocchio; MuJoCo 3.17), then runs every test of the workspace with
+# the optimized test profile, and the MuJoCo plant's tests (feature `mujoco`).
 #
 #   tools/test-all.sh            # what CI runs (after fmt and clippy)
 set -euo pipefail
@@ -13,7 +14,13 @@ if ! command -v qemu-system-arm >/dev/null; then
     apt-get update -qq && apt-get install -y -qq qemu-system-arm >/dev/null
 fi
 bash tools/setup-venv.sh
+# The Pinocchio cross-check must run here, not skip.
+export CI_REQUIRE_PIN=1
 
 # The MCU build of the core: no std, no alloc.
 cargo build -q -p tandem-core --target thumbv7em-none-eabihf
 cargo test --workspace
+
+# The full-order plant: links libmujoco from the venv (MUJOCO_DYNAMIC_LINK_DIR, LD_LIBRARY_PATH).
+eval "$(bash tools/setup-mujoco.sh)"
+cargo test -p tandem-sim --features mujoco --test mujoco_scene --test mujoco_loop

@@ -82,10 +82,12 @@ pub struct WbcGains {
 impl Default for WbcGains {
     fn default() -> Self {
         WbcGains {
-            kp_com: [100.0, 100.0, 150.0],
-            kd_com: [20.0, 20.0, 25.0],
-            kp_rot: [150.0, 150.0, 100.0],
-            kd_rot: [20.0, 20.0, 15.0],
+            // Stiff enough to carry a payload heavier than the NMPC's model (exp2 in MuJoCo needs this;
+            // with half these gains the trunk sinks and a robot falls), critically damped.
+            kp_com: [200.0, 200.0, 400.0],
+            kd_com: [28.3, 28.3, 40.0],
+            kp_rot: [300.0, 300.0, 200.0],
+            kd_rot: [30.0, 30.0, 22.5],
             kp_swing: 400.0,
             kd_swing: 40.0,
             k_slip: 10.0,
@@ -184,6 +186,11 @@ impl Wbc {
             gravity,
             qp: DenseQp::new(),
         })
+    }
+
+    /// Torque limit of joint `j` (motor index), N m.
+    pub fn torque_limit(&self, j: usize) -> f64 {
+        self.tau_max[j]
     }
 
     /// Places the payload mount at `robot_mount` from the SRB CoM, body frame (the NMPC's `m_R`).

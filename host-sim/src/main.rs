@@ -89,6 +89,10 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// The plant: `srb` (three rigid bodies) or `mujoco` (two full Go2s and the payload in MuJoCo,
+        /// a whole-body controller per robot; needs the `mujoco` feature).
+        #[arg(long, default_value = "srb")]
+        plant: String,
     },
     /// Monte Carlo robustness of a scenario: true payload mass (model fixed), push magnitude and random
     /// obstacle layouts. Writes sweep.csv, sweep.json and success-rate plots.
@@ -202,6 +206,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             duration,
             no_plots,
             quiet,
+            plant,
         } => {
             let mut sc = Scenario::read(&scenario)?;
             if let Some(d) = duration {
@@ -213,10 +218,20 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             let dir = dir.unwrap_or_else(|| Path::new("out").join(&sc.name));
             let bar = progress(0, quiet);
             bar.set_message(sc.name.clone());
-            let result = tandem_sim::run::run(&sc, &mut |done, total| {
+            let mut tick = |done, total| {
                 bar.set_length(total);
                 bar.set_position(done);
-            })?;
+            };
+            let result = match plant.as_str() {
+                "srb" => tandem_sim::run::run(&sc, &mut tick)?,
+                #[cfg(feature = "mujoco")]
+                "mujoco" => tandem_sim::mujoco::plant::run_mujoco(&sc, &mut tick)?,
+                #[cfg(not(feature = "mujoco"))]
+                "mujoco" => anyhow::bail!(
+                    "--plant mujoco needs a build with the `mujoco` feature (see tools/setup-mujoco.sh)"
+                ),
+                other => anyhow::bail!("--plant: unknown plant `{other}` (srb or mujoco)"),
+            };
             bar.finish_and_clear();
             let files = write_outputs(&dir, &result, !no_plots)?;
             writeln!(out, "{}", serde_json::to_string_pretty(&result.summary)?)?;

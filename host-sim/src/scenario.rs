@@ -92,6 +92,8 @@ pub struct Gait {
     pub raibert_gain: f64,
     /// Largest foothold offset from its nominal point (m).
     pub reach_m: f64,
+    /// Peak height of a swing foot above the line between lift-off and touchdown (m; full-order plants).
+    pub swing_height_m: f64,
 }
 
 impl Default for Gait {
@@ -101,6 +103,7 @@ impl Default for Gait {
             stand_s: 0.5,
             raibert_gain: 0.03,
             reach_m: 0.12,
+            swing_height_m: 0.08,
         }
     }
 }
@@ -242,6 +245,7 @@ impl Scenario {
         non_negative("gait.stand_s", self.gait.stand_s)?;
         non_negative("gait.raibert_gain", self.gait.raibert_gain)?;
         non_negative("gait.reach_m", self.gait.reach_m)?;
+        non_negative("gait.swing_height_m", self.gait.swing_height_m)?;
         let c = &self.controller;
         positive("controller.payload_mass", c.payload_mass)?;
         if c.max_iter == 0 {

@@ -9,8 +9,10 @@
 //! Building needs libmujoco: `source tools/setup-mujoco.sh` (sets `MUJOCO_DYNAMIC_LINK_DIR` for the
 //! build and `LD_LIBRARY_PATH` for running), then `cargo test -p tandem-sim --features mujoco --release`.
 
+pub mod plant;
 pub mod scene;
 pub mod sim;
 
+pub use plant::MujocoPlant;
 pub use scene::{SceneError, SceneParams};
 pub use sim::{BodyState, RobotState, SimError, TeamSim};

@@ -1,0 +1,270 @@
+//! The full-order plant of the closed loop: MuJoCo at 1 kHz, one whole-body controller per robot at 500 Hz
+//! turning each NMPC tick's plan into Go2 motor commands (`τ = τ_ff + kp (q_des − q) + kd (q̇_des − q̇)`,
+//! evaluated at every MuJoCo step as the motor drivers do, clipped to the torque limits).
+//!
+//! Per WBC step the targets come from the plan: the robot's SRB state interpolated between the plan's
+//! `x₀` and `x₁`, the plan's first GRFs and interaction wrench, the gait's contacts, and for a foot in
+//! the air the swing trajectory from where it lifted off to the planner's foothold.
+
+use super::sim::TeamSim;
+use super::SceneParams;
+use crate::plant::{Pushes, TickReport};
+use crate::run::{run_on, RunOutput, TeamPlant, TickContext, TS};
+use crate::scenario::Scenario;
+use anyhow::Result;
+use tandem_core::dynamics::{NQ, NV};
+use tandem_core::friction::FrictionParams;
+use tandem_core::gait::swing;
+use tandem_core::robot::{RobotDescription, NUM_JOINTS};
+use tandem_core::team::{lambda_offset, state_offset, NX, ROBOTS};
+use tandem_core::vec3;
+use tandem_core::wbc::{JointCommand, Wbc, WbcGains, WbcTargets};
+
+/// WBC period (s): 500 Hz.
+pub const WBC_DT: f64 = 0.002;
+
+/// Largest normal force the WBC may ask of a foot (N). The NMPC plans within 150 N per foot (the
+/// formulation's choice); when its model is wrong — exp2's 11.2 kg payload against a 5 kg model — a stance
+/// foot of a trotting robot needs more, and capping it at the plan's limit lets the trunk sink (measured:
+/// exp2 in MuJoCo falls at t ≈ 9 s with 150 N, reaches the goal with 400 N). The torque limits bound what
+/// is really applied.
+pub const WBC_FZ_MAX: f64 = 400.0;
+
+/// Where a foot lifted off and when.
+#[derive(Clone, Copy, Debug, Default)]
+struct Liftoff {
+    at: [f64; 3],
+    t: f64,
+}
+
+pub struct MujocoPlant {
+    sim: TeamSim,
+    wbc: [Box<Wbc>; ROBOTS],
+    desc: RobotDescription,
+    swing_height: f64,
+    commands: [[JointCommand; NUM_JOINTS]; ROBOTS],
+    liftoff: [[Liftoff; 4]; ROBOTS],
+    was_stance: [[bool; 4]; ROBOTS],
+    next_wbc: f64,
+    trunk_z: [f64; ROBOTS],
+    tau_max: [[f64; NUM_JOINTS]; ROBOTS],
+}
+
+impl MujocoPlant {
+    pub fn new(scene: &SceneParams, friction: FrictionParams, swing_height: f64) -> Result<MujocoPlant> {
+        let sim = TeamSim::new(scene).map_err(|e| anyhow::anyhow!("MuJoCo scene: {e:?}"))?;
+        let make = || -> Result<Box<Wbc>> {
+            let friction = FrictionParams {
+                fz_max: WBC_FZ_MAX,
+                ..friction
+            };
+            let mut w = Wbc::new(&scene.robot, scene.gravity, friction, WbcGains::default(), WBC_DT)
+                .map_err(|e| anyhow::anyhow!("WBC: {e:?}"))?;
+            w.set_mount(scene.robot_mount);
+            Ok(Box::new(w))
+        };
+        let mut plant = MujocoPlant {
+            sim,
+            wbc: [make()?, make()?],
+            desc: scene.robot,
+            swing_height,
+            commands: [[JointCommand::default(); NUM_JOINTS]; ROBOTS],
+            liftoff: [[Liftoff::default(); 4]; ROBOTS],
+            was_stance: [[true; 4]; ROBOTS],
+            next_wbc: 0.0,
+            trunk_z: [0.0; ROBOTS],
+            tau_max: [[0.0; NUM_JOINTS]; ROBOTS],
+        };
+        plant.sim.reset();
+        plant.sim.forward();
+        Ok(plant)
+    }
+
+    pub fn sim(&self) -> &TeamSim {
+        &self.sim
+    }
+
+    /// The dynamics module's `(q, v)` of robot `i` from MuJoCo's state.
+    fn configuration(&self, i: usize) -> ([f64; NQ], [f64; NV]) {
+        let s = self.sim.robot_state(i);
+        let b = &s.base;
+        let mut q = [0.0; NQ];
+        q[..3].copy_from_slice(&b.pos);
+        // MuJoCo (w, x, y, z) → (x, y, z, w).
+        q[3..7].copy_from_slice(&[b.quat[1], b.quat[2], b.quat[3], b.quat[0]]);
+        q[7..].copy_from_slice(&s.q);
+        let mut v = [0.0; NV];
+        v[..3].copy_from_slice(&vec3::mul_t(&b.rot, b.lin_vel));
+        v[3..6].copy_from_slice(&vec3::mul_t(&b.rot, b.ang_vel));
+        v[6..].copy_from_slice(&s.dq);
+        (q, v)
+    }
+
+    /// One WBC step of every robot from the tick's plan.
+    fn control(&mut self, ctx: &TickContext, ts: f64) -> Result<()> {
+        let t = self.sim.time();
+        let alpha = ((t - ctx.tick as f64 * ts) / ts).clamp(0.0, 1.0);
+        let feet = [self.sim.foot_positions(0), self.sim.foot_positions(1)];
+        for i in 0..ROBOTS {
+            let o = state_offset(i);
+            let (x0, x1) = (&ctx.plan.x[0], &ctx.plan.x[1]);
+            let lerp = |k: usize| x0[o + k] + alpha * (x1[o + k] - x0[o + k]);
+            let u = &ctx.plan.u[0];
+            let lam = lambda_offset(i);
+            let contact = ctx.problem.stages[0].contact[i];
+            let mut targets = WbcTargets {
+                com: [lerp(0), lerp(1), lerp(2)],
+                com_vel: [lerp(6), lerp(7), lerp(8)],
+                com_acc: core::array::from_fn(|k| (x1[o + 6 + k] - x0[o + 6 + k]) / ts),
+                rpy: [lerp(3), lerp(4), lerp(5)],
+                omega: [lerp(9), lerp(10), lerp(11)],
+                contact,
+                grf: core::array::from_fn(|l| ctx.grf[i][l]),
+                foot: feet[i],
+                foot_vel: [[0.0; 3]; 4],
+                foot_acc: [[0.0; 3]; 4],
+                mount_force: [u[lam], u[lam + 1], u[lam + 2]],
+                mount_torque: [u[lam + 3], u[lam + 4], 0.0],
+            };
+            for l in 0..4 {
+                if contact[l] {
+                    self.was_stance[i][l] = true;
+                    continue;
+                }
+                if self.was_stance[i][l] {
+                    self.liftoff[i][l] = Liftoff { at: feet[i][l], t };
+                    self.was_stance[i][l] = false;
+                }
+                let Some((foothold, touchdown)) = ctx.planner.swing_target(ctx.tick, ctx.measured, i, l)
+                else {
+                    continue;
+                };
+                let lift = self.liftoff[i][l];
+                let to = [foothold[0], foothold[1], foothold[2] + self.desc.foot_radius];
+                let p = swing(
+                    lift.at,
+                    to,
+                    self.swing_height,
+                    t - lift.t,
+                    touchdown as f64 * ts - lift.t,
+                );
+                targets.foot[l] = p.p;
+                targets.foot_vel[l] = p.v;
+                targets.foot_acc[l] = p.a;
+            }
+            let (q, v) = self.configuration(i);
+            let (cmd, _) = self.wbc[i]
+                .step(&q, &v, &targets)
+                .map_err(|e| anyhow::anyhow!("WBC of robot {}: {e:?}", i + 1))?;
+            self.commands[i] = cmd;
+        }
+        Ok(())
+    }
+
+    /// The motor torques of the current commands at the current state, clipped to the limits.
+    fn torques(&self) -> [[f64; NUM_JOINTS]; ROBOTS] {
+        core::array::from_fn(|i| {
+            let s = self.sim.robot_state(i);
+            core::array::from_fn(|j| {
+                let c = &self.commands[i][j];
+                let tau = c.tau_ff + c.kp * (c.q_des - s.q[j]) + c.kd * (c.qd_des - s.dq[j]);
+                let limit = self.wbc[i].torque_limit(j);
+                tau.clamp(-limit, limit)
+            })
+        })
+    }
+}
+
+impl TeamPlant for MujocoPlant {
+    fn state(&self) -> [f64; NX] {
+        self.sim.team_srb_state()
+    }
+
+    fn advance(&mut self, ts: f64, ctx: &TickContext, push: &dyn Fn(f64) -> Pushes) -> Result<TickReport> {
+        let end = (ctx.tick + 1) as f64 * ts;
+        let dt = self.sim.params().timestep;
+        let mut report = TickReport {
+            grf_applied: [[[0.0; 3]; 4]; ROBOTS],
+            lambda: [[0.0; 5]; ROBOTS],
+            mount_error: 0.0,
+        };
+        self.tau_max = [[0.0; NUM_JOINTS]; ROBOTS];
+        let mut steps = 0;
+        while self.sim.time() < end - 0.5 * dt {
+            if self.sim.time() >= self.next_wbc - 0.5 * dt {
+                self.control(ctx, ts)?;
+                self.next_wbc = self.sim.time() + WBC_DT;
+            }
+            let tau = self.torques();
+            for i in 0..ROBOTS {
+                for j in 0..NUM_JOINTS {
+                    self.tau_max[i][j] = self.tau_max[i][j].max(tau[i][j].abs());
+                }
+            }
+            self.sim.set_all_torques(&tau);
+            let f = push(self.sim.time());
+            for i in 0..ROBOTS {
+                self.sim.set_robot_wrench(i, f[i], [0.0; 3]);
+            }
+            self.sim.set_payload_wrench(f[2], [0.0; 3]);
+            self.sim.step();
+            steps += 1;
+            for i in 0..ROBOTS {
+                let forces = self.sim.foot_forces(i);
+                for l in 0..4 {
+                    for c in 0..3 {
+                        report.grf_applied[i][l][c] += forces[l][c];
+                    }
+                }
+                report.mount_error = report.mount_error.max(self.sim.mount_separation(i));
+            }
+            if !self.sim.team_srb_state().iter().all(|v| v.is_finite()) {
+                anyhow::bail!("MuJoCo's state is not finite at t = {:.3} s", self.sim.time());
+            }
+        }
+        let n = steps.max(1) as f64;
+        for f in report.grf_applied.iter_mut().flatten().flatten() {
+            *f /= n;
+        }
+        for i in 0..ROBOTS {
+            self.trunk_z[i] = self.sim.robot_state(i).base.pos[2];
+        }
+        Ok(report)
+    }
+
+    fn feet(&self) -> Option<[[[f64; 3]; 4]; ROBOTS]> {
+        let r = self.desc.foot_radius;
+        Some(
+            [self.sim.foot_positions(0), self.sim.foot_positions(1)]
+                .map(|robot: [[f64; 3]; 4]| robot.map(|p| [p[0], p[1], p[2] - r])),
+        )
+    }
+
+    fn trunk_and_torques(&self) -> Option<([f64; ROBOTS], [[f64; 12]; ROBOTS])> {
+        Some((self.trunk_z, self.tau_max))
+    }
+}
+
+/// Runs `scenario` with the MuJoCo plant: the scene from the scenario's true payload and mounts, the
+/// robots standing at their home pose at the start.
+pub fn run_mujoco(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<RunOutput> {
+    let (desc, srb) = crate::run::robot(scenario)?;
+    let truth = scenario.plant_team(srb.params, TS)?;
+    let model = scenario.controller_model(srb.params, TS)?;
+    let scene = SceneParams {
+        robot: desc,
+        robot_mount: truth.robot_mount,
+        payload_mass: truth.payload.mass,
+        payload_inertia: [
+            truth.payload.inertia_body[0][0],
+            truth.payload.inertia_body[1][1],
+            truth.payload.inertia_body[2][2],
+        ],
+        payload_mounts: truth.payload_mounts,
+        payload_xy: scenario.start.payload_xy,
+        payload_yaw: scenario.start.yaw,
+        ..SceneParams::default()
+    };
+    let mut plant = MujocoPlant::new(&scene, model.friction, scenario.gait.swing_height_m)?;
+    run_on(scenario, &mut plant, on_tick)
+}

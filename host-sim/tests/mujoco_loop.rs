@@ -1,0 +1,139 @@
+//! The whole stack on the full-order plant: two Go2s and the payload in MuJoCo at 1 kHz, a whole-body
+//! controller per robot at 500 Hz, the NMPC at 60 Hz (`tandem-sim run --plant mujoco`). Every check reads
+//! MuJoCo's own body states: `h` from the robots' and the payload's positions, trunk heights from the
+//! trunk bodies, torques as applied to MuJoCo's motors.
+#![cfg(feature = "mujoco")]
+
+use std::path::Path;
+use tandem_core::robot::{RobotDescription, LEGS};
+use tandem_sim::mujoco::plant::run_mujoco;
+use tandem_sim::run::RunOutput;
+use tandem_sim::scenario::Scenario;
+
+fn shipped(name: &str) -> Scenario {
+    Scenario::read(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("scenarios")
+            .join(format!("{name}.toml")),
+    )
+    .unwrap()
+}
+
+fn simulate(s: &Scenario) -> RunOutput {
+    run_mujoco(s, &mut |_, _| {}).unwrap()
+}
+
+/// Both robots up all the way (trunk above `min_trunk`), and no joint torque beyond its limit.
+fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
+    let desc = RobotDescription::go2();
+    let limits: Vec<f64> = LEGS
+        .iter()
+        .flat_map(|l| desc.leg(*l).joints.iter().map(|j| j.torque_limit))
+        .collect();
+    let lowest = out
+        .steps
+        .iter()
+        .flat_map(|s| s.trunk_z.unwrap())
+        .fold(f64::INFINITY, f64::min);
+    let mut worst: f64 = 0.0;
+    for s in &out.steps {
+        for robot in s.tau_max.unwrap() {
+            for (j, tau) in robot.iter().enumerate() {
+                assert!(
+                    *tau <= limits[j] + 1e-9,
+                    "t = {}: joint {j} at {tau} N m > {}",
+                    s.t,
+                    limits[j]
+                );
+                worst = worst.max(tau / limits[j]);
+            }
+        }
+    }
+    println!(
+        "{}: lowest trunk {lowest:.3} m, largest torque {:.0} % of its limit, aborted {:?}",
+        out.summary.scenario,
+        100.0 * worst,
+        out.summary.aborted
+    );
+    assert!(out.summary.aborted.is_none(), "{:?}", out.summary.aborted);
+    assert!(lowest > min_trunk, "a trunk went down to {lowest} m");
+}
+
+fn payload_drift(out: &RunOutput) -> f64 {
+    let (a, b) = (&out.steps[0].x[2], &out.steps.last().unwrap().x[2]);
+    (b[0] - a[0]).hypot(b[1] - a[1])
+}
+
+/// Standing up from the home pose: the controllers take the team from the keyframe and hold it.
+#[test]
+fn the_team_stands_from_the_home_pose() {
+    let mut s = shipped("exp1");
+    s.goal.payload_xy = s.start.payload_xy;
+    s.duration_s = 3.0;
+    s.gait.stand_s = 3.0;
+    s.obstacles.clear();
+    let out = simulate(&s);
+    assert_up_and_within_limits(&out, 0.27);
+    assert!(payload_drift(&out) < 0.01, "drifted {} m", payload_drift(&out));
+}
+
+/// Trotting in place for 10 s: both robots trot, the team stays within 0.1 m of where it started.
+#[test]
+fn the_team_trots_in_place_without_drifting() {
+    let mut s = shipped("exp1");
+    s.goal.payload_xy = s.start.payload_xy;
+    s.duration_s = 10.5;
+    s.obstacles.clear();
+    let out = simulate(&s);
+    assert_up_and_within_limits(&out, 0.18);
+    // It does trot: after the stand, every tick has exactly two feet down per robot.
+    let trotting = out.steps.iter().filter(|st| st.t >= s.gait.stand_s);
+    assert!(trotting.clone().count() >= 600);
+    assert!(trotting
+        .clone()
+        .all(|st| st.contact.iter().all(|c| c.iter().filter(|x| **x).count() == 2)));
+    // And the feet really leave the ground: MuJoCo reports no force on a swing foot most of the time.
+    let airborne = trotting
+        .flat_map(|st| (0..4).map(move |l| (st, l)))
+        .filter(|(st, l)| !st.contact[0][*l]);
+    let (n, free) = airborne.fold((0, 0), |(n, f), (st, l)| {
+        (n + 1, f + usize::from(st.grf[0][l][2] < 1.0))
+    });
+    assert!(
+        free as f64 > 0.9 * n as f64,
+        "{free} of {n} swing samples without ground force"
+    );
+    let drift = payload_drift(&out);
+    println!(
+        "trot in place: payload drifted {drift:.4} m in {} s",
+        s.duration_s
+    );
+    assert!(drift < 0.1);
+}
+
+/// exp1 and exp2 in MuJoCo: both robots up all the way, the team at the goal, no margin ever breached.
+fn assert_experiment(name: &str) {
+    let out = simulate(&shipped(name));
+    let sum = &out.summary;
+    println!(
+        "{name}: reached {} ({:.3} m), min h {:?} m, solve median {:.2} ms, mount error {:.1e} m",
+        sum.reached_goal,
+        sum.final_distance_to_goal_m,
+        sum.min_h_m,
+        sum.solve_ms.median,
+        sum.max_mount_error_m
+    );
+    assert_up_and_within_limits(&out, 0.18);
+    assert!(sum.reached_goal, "{sum:?}");
+    assert!(sum.min_h_m.unwrap() >= 0.0, "{sum:?}");
+}
+
+#[test]
+fn exp1_in_mujoco() {
+    assert_experiment("exp1");
+}
+
+#[test]
+fn exp2_in_mujoco() {
+    assert_experiment("exp2");
+}
