@@ -101,8 +101,9 @@ const LEG_LABELS: [&str; 4] = ["FR", "FL", "RR", "RL"];
 /// A 2-D chart in metres, seconds or whatever the panel's units are.
 type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
-/// Writes `layout`, `velocity`, `yaw`, `forces` and `barrier` as PNG and SVG into `dir` (created if
-/// missing) and returns the files written.
+/// Writes `layout`, `velocity`, `yaw`, `forces` and `barrier` (and, for a full-order plant's log,
+/// `fullorder`: trunk heights and joint torques) as PNG and SVG into `dir` (created if missing) and returns
+/// the files written.
 pub fn write_run_plots(dir: &Path, header: &RunHeader, steps: &[StepRecord]) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let run = Run { header, steps };
@@ -111,6 +112,9 @@ pub fn write_run_plots(dir: &Path, header: &RunHeader, steps: &[StepRecord]) -> 
     written.extend(write_figure(&dir.join("yaw"), &YawFigure(run))?);
     written.extend(write_figure(&dir.join("forces"), &ForcesFigure(run))?);
     written.extend(write_figure(&dir.join("barrier"), &BarrierFigure(run))?);
+    if steps.iter().any(|s| s.trunk_z.is_some()) {
+        written.extend(write_figure(&dir.join("fullorder"), &FullOrderFigure(run))?);
+    }
     Ok(written)
 }
 
@@ -324,6 +328,56 @@ impl Figure for VelocityFigure<'_> {
         };
         let panels = [panel(0, "x"), panel(1, "y")];
         draw_panels(root, &run, &run.title("agent 1 CoM velocity"), (2, 1), &panels)
+    }
+}
+
+/// A full-order plant's trunk heights, and per robot the largest torque magnitude of each joint kind (hip,
+/// thigh, calf, over the four legs) in every tick.
+struct FullOrderFigure<'a>(Run<'a>);
+
+impl Figure for FullOrderFigure<'_> {
+    fn size(&self) -> (u32, u32) {
+        TIME_FIGURE
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let run = self.0;
+        let trunk = |i: usize| run.series(|s| s.trunk_z.map_or(f64::NAN, |z| z[i]));
+        let heights = Panel {
+            caption: "trunk height".into(),
+            y_desc: "z (m)".into(),
+            curves: (0..2)
+                .map(|i| Curve::solid(BODY_LABELS[i], BODY_COLORS[i], 2, trunk(i)))
+                .collect(),
+            zero_line: false,
+        };
+        let torques = |i: usize| Panel {
+            caption: format!("{} largest |torque| per joint kind", BODY_LABELS[i]),
+            y_desc: "|τ| (N m)".into(),
+            curves: ["hip", "thigh", "calf"]
+                .iter()
+                .enumerate()
+                .map(|(k, name)| {
+                    let worst = |s: &StepRecord| {
+                        s.tau_max
+                            .map_or(f64::NAN, |t| (0..4).map(|l| t[i][3 * l + k]).fold(0.0, f64::max))
+                    };
+                    Curve::solid(*name, COMPONENT_COLORS[k], 2, run.series(worst))
+                })
+                .collect(),
+            zero_line: false,
+        };
+        let panels = [heights, torques(0), torques(1)];
+        draw_panels(
+            root,
+            &run,
+            &run.title("trunk heights and joint torques"),
+            (3, 1),
+            &panels,
+        )
     }
 }
 
