@@ -265,7 +265,10 @@ impl Wbc {
             h[c] -= f_b[c];
             h[3 + c] -= t_b[c];
         }
-        self.build(&kin, v, &m, &h, &jac, &drifts, t);
+        // Joint torques are affine in the QP's variables: rows of `M a + h − Σ Jᵀ f`, made once.
+        let torque_rows: [([f64; NX_WBC], f64); NUM_JOINTS] =
+            core::array::from_fn(|j| torque_row_affine(6 + j, &m, &h, &jac));
+        self.build(&kin, v, &m, &h, &jac, &drifts, &torque_rows, t);
         let info = self.qp.solve(&self.options);
         let ok = matches!(info.status, QpStatus::Solved | QpStatus::MaxIterations);
         let x = self.qp.x;
@@ -275,8 +278,7 @@ impl Wbc {
             for l in 0..4 {
                 grf[l] = [x[NV + 3 * l], x[NV + 3 * l + 1], x[NV + 3 * l + 2]];
             }
-            for j in 0..NUM_JOINTS {
-                let (row, c) = torque_row_affine(6 + j, &m, &h, &jac);
+            for (j, (row, c)) in torque_rows.iter().enumerate() {
                 tau[j] = c + row.iter().zip(&x).map(|(r, xi)| r * xi).sum::<f64>();
             }
         }
@@ -316,6 +318,7 @@ impl Wbc {
         h: &[f64; NV],
         jac: &[[[f64; NV]; 3]; 4],
         drifts: &[V3<f64>; 4],
+        torque_rows: &[([f64; NX_WBC], f64); NUM_JOINTS],
         t: &WbcTargets,
     ) {
         let g = self.gains;
@@ -408,9 +411,8 @@ impl Wbc {
         for i in 0..NV {
             qp.h[i][i] += g.w_acc;
         }
-        for j in 0..NUM_JOINTS {
-            let (row, c) = torque_row_affine(6 + j, m, h, jac);
-            add_task_full(qp, g.w_tau, &row, c);
+        for (row, c) in torque_rows {
+            add_task(qp, g.w_tau, row, *c);
         }
 
         // Inequalities: friction pyramid and normal-force bounds at stance feet; torque limits.
@@ -433,10 +435,9 @@ impl Wbc {
             qp.c[n][iz] = -1.0;
             n += 1;
         }
-        for j in 0..NUM_JOINTS {
-            let (row, c) = torque_row_affine(6 + j, m, h, jac);
+        for (j, (row, c)) in torque_rows.iter().enumerate() {
             // τ = row·x + c ≤ τ_max and −τ ≤ τ_max.
-            qp.c[n] = row;
+            qp.c[n] = *row;
             qp.d[n] = self.tau_max[j] - c;
             qp.c[n + 1] = row.map(|e| -e);
             qp.d[n + 1] = self.tau_max[j] + c;
@@ -475,29 +476,17 @@ fn torque_row_affine(
     (row, h[r])
 }
 
-/// Adds `½ w (j·a + c)²` over the acceleration variables.
-fn add_task(qp: &mut DenseQp<NX_WBC, NE_WBC, NI_WBC>, w: f64, j: &[f64; NV], c: f64) {
-    for a in 0..NV {
-        if j[a] == 0.0 {
+/// Adds `½ w (row·x + c)²` to the cost, `row` covering the first `row.len()` variables (the accelerations
+/// only, or all).
+fn add_task(qp: &mut DenseQp<NX_WBC, NE_WBC, NI_WBC>, w: f64, row: &[f64], c: f64) {
+    for (a, ra) in row.iter().enumerate() {
+        if *ra == 0.0 {
             continue;
         }
-        for b in 0..=a {
-            qp.h[a][b] += w * j[a] * j[b];
+        for (b, rb) in row[..=a].iter().enumerate() {
+            qp.h[a][b] += w * ra * rb;
         }
-        qp.g[a] += w * j[a] * c;
-    }
-}
-
-/// Adds `½ w (row·x + c)²` over all variables.
-fn add_task_full(qp: &mut DenseQp<NX_WBC, NE_WBC, NI_WBC>, w: f64, row: &[f64; NX_WBC], c: f64) {
-    for a in 0..NX_WBC {
-        if row[a] == 0.0 {
-            continue;
-        }
-        for b in 0..=a {
-            qp.h[a][b] += w * row[a] * row[b];
-        }
-        qp.g[a] += w * row[a] * c;
+        qp.g[a] += w * ra * c;
     }
 }
 
