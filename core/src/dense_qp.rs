@@ -295,10 +295,23 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
         for j in 0..nz {
             self.gr[j] = dot(&self.qt[ne + j], &grad);
         }
+        // Z by rows (`hzt` is free again): C Z row by row as a sum of Z's rows, skipping the zeros of C —
+        // friction rows have two nonzeros of thirty.
+        for k in 0..N {
+            for j in 0..nz {
+                self.hzt[k][j] = self.qt[ne + j][k];
+            }
+        }
         for r in 0..ni {
             self.dr[r] = self.d[r] - dot(&self.c[r], &self.xp);
-            for j in 0..nz {
-                self.cr[r][j] = dot(&self.c[r], &self.qt[ne + j]);
+            let row = &mut self.cr[r][..nz];
+            row.fill(0.0);
+            for (k, c) in self.c[r].iter().enumerate() {
+                if *c != 0.0 {
+                    for (x, z) in row.iter_mut().zip(&self.hzt[k][..nz]) {
+                        *x += c * z;
+                    }
+                }
             }
         }
     }

@@ -8,14 +8,14 @@
 //! equalities  (M a + h − Σ Jᵢᵀ fᵢ)_base = 0            floating-base Newton–Euler rows (6)
 //!             Jᵢ a + J̇ᵢ v = −k_slip Jᵢ v              stance foot i held (3 each)
 //!             fᵢ = 0                                  swing foot i (3 each)
-//! inequality  friction pyramid and 0 ≤ fz ≤ fz_max     stance feet
+//! inequality  friction pyramid and fz ≤ fz_max         stance feet (the pyramid implies fz ≥ 0)
 //!             |τ| ≤ τ_max, τ = (M a + h − Σ Jᵢᵀ fᵢ)_joints
 //! cost        CoM and orientation accelerations toward the plan (PD + feed-forward), swing feet toward
 //!             their trajectories, GRFs toward the NMPC's, small regularization of a and τ
 //! ```
 //!
 //! The SRB's CoM is the base-fixed point at the composite CoM of the home pose (as the NMPC's model has it).
-//! Solved by [`DenseQp`], statically sized: 30 variables, 18 equality and up to 48 inequality rows.
+//! Solved by [`DenseQp`], statically sized: 30 variables, 18 equality and up to 44 inequality rows.
 
 use crate::dense_qp::{DenseQp, QpInfo, QpOptions, QpStatus};
 use crate::dynamics::{DynamicsError, Kinematics, Model, NQ, NV};
@@ -28,8 +28,8 @@ use crate::vec3::{self, M3, V3};
 pub const NX_WBC: usize = NV + 12;
 /// Equality rows: base dynamics and three per foot.
 pub const NE_WBC: usize = 6 + 12;
-/// Inequality rows: six per stance foot and two per joint.
-pub const NI_WBC: usize = 6 * 4 + 2 * NUM_JOINTS;
+/// Inequality rows: five per stance foot (four pyramid faces, the normal-force bound) and two per joint.
+pub const NI_WBC: usize = 5 * 4 + 2 * NUM_JOINTS;
 
 /// What the WBC tracks at this instant (world frame throughout).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -323,7 +323,7 @@ impl Wbc {
     ) {
         let g = self.gains;
         let stance_count = t.contact.iter().filter(|c| **c).count();
-        let ni = 6 * stance_count + 2 * NUM_JOINTS;
+        let ni = 5 * stance_count + 2 * NUM_JOINTS;
         self.qp.reset(NE_WBC, ni);
         let qp = &mut self.qp;
 
@@ -429,10 +429,9 @@ impl Wbc {
                 qp.c[n][iz] = -mu;
                 n += 1;
             }
+            // fz ≤ fz_max; fz ≥ 0 needs no row of its own: the faces give μ fz ≥ |fx| ≥ 0.
             qp.c[n][iz] = 1.0;
             qp.d[n] = self.friction.fz_max;
-            n += 1;
-            qp.c[n][iz] = -1.0;
             n += 1;
         }
         for (j, (row, c)) in torque_rows.iter().enumerate() {
