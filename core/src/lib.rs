@@ -28,3 +28,4 @@ pub mod srb;
 pub mod team;
 pub mod vec3;
 pub mod wbc;
+pub mod wire;

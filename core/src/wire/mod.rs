@@ -1,0 +1,46 @@
+//! Wire messages as plain data: the Unitree Go2's low-level DDS messages ([`go2`]), their checksum
+//! ([`crc`]) and their XCDR1 encoding, so that any transport (a DDS stack on a host, a serial bridge to an
+//! MCU) can carry them without this crate doing I/O.
+//!
+//! A DDS sample is a 4-byte encapsulation header followed by the payload. The messages' `encode`/`decode`
+//! handle the payload; `encode_sample`/`decode_sample` add and strip the header with [`write_header`] and
+//! [`payload`].
+
+pub mod crc;
+pub mod go2;
+mod layout;
+#[cfg(test)]
+mod tests;
+
+/// Why a message could not be encoded or decoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WireError {
+    /// The output buffer cannot hold the message, or the input ends before the message does.
+    Short,
+    /// Bytes are left over after the message: another type, or a corrupt sample.
+    Trailing,
+    /// The encapsulation header is not XCDR1 little endian (`00 01`).
+    Header,
+}
+
+/// The encapsulation header of an XCDR1 little-endian sample (representation `CDR_LE`, options 0).
+pub const ENCAPSULATION: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
+
+/// Writes [`ENCAPSULATION`] at the start of `out` and returns the rest, for the payload.
+pub fn write_header(out: &mut [u8]) -> Result<&mut [u8], WireError> {
+    let (header, rest) = out.split_at_mut_checked(4).ok_or(WireError::Short)?;
+    header.copy_from_slice(&ENCAPSULATION);
+    Ok(rest)
+}
+
+/// The payload of an XCDR1 little-endian sample: checks the representation identifier and drops the end
+/// padding the options' two low bits announce (XTypes 1.3, 7.6.3.1.2).
+pub fn payload(sample: &[u8]) -> Result<&[u8], WireError> {
+    let (header, rest) = sample.split_at_checked(4).ok_or(WireError::Short)?;
+    if header[..2] != ENCAPSULATION[..2] {
+        return Err(WireError::Header);
+    }
+    let padding = usize::from(header[3] & 0x03);
+    let len = rest.len().checked_sub(padding).ok_or(WireError::Short)?;
+    Ok(&rest[..len])
+}

@@ -1,0 +1,330 @@
+//! `tandem_core::wire::go2` against CycloneDDS's own serializer and an independent Python CRC
+//! (`tools/go2_idl_peer.py`, in the repo's venv): for seeded random messages, Rust-encoded samples decode in
+//! Python to the same fields, Python-encoded samples are byte for byte Rust's and decode to the same fields,
+//! and both sides compute the same CRC. Floats are random finite f32 bit patterns, compared bit for bit
+//! (every finite f32 is exact in JSON's f64).
+//!
+//! Without the venv (`bash tools/setup-venv.sh`) the tests skip with a note, unless `CI_REQUIRE_PIN=1`.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use serde_json::{Map, Value};
+use tandem_core::wire::go2::*;
+
+/// Random messages per kind, besides the fixed ones.
+const COUNT: usize = 16;
+
+/// splitmix64: a seeded generator, so a failure reproduces.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+}
+
+/// A message field as JSON keyed by the IDL names, and a random value of it.
+trait Json: Sized {
+    fn json(&self) -> Value;
+    fn random(r: &mut Rng) -> Self;
+}
+
+macro_rules! json_int {
+    ($($t:ty),*) => {$(
+        impl Json for $t {
+            fn json(&self) -> Value {
+                Value::from(*self)
+            }
+            fn random(r: &mut Rng) -> Self {
+                r.next() as $t
+            }
+        }
+    )*};
+}
+json_int!(u8, u16, u32, i16, i32);
+
+impl Json for f32 {
+    fn json(&self) -> Value {
+        Value::from(f64::from(*self))
+    }
+    fn random(r: &mut Rng) -> Self {
+        loop {
+            let x = f32::from_bits(r.next() as u32);
+            if x.is_finite() {
+                return x;
+            }
+        }
+    }
+}
+
+impl<T: Json, const N: usize> Json for [T; N] {
+    fn json(&self) -> Value {
+        Value::Array(self.iter().map(Json::json).collect())
+    }
+    fn random(r: &mut Rng) -> Self {
+        std::array::from_fn(|_| T::random(r))
+    }
+}
+
+/// The struct literal names every field, so a field missing here is a compile error.
+macro_rules! json_struct {
+    ($name:ident { $($f:ident),* $(,)? }) => {
+        impl Json for $name {
+            fn json(&self) -> Value {
+                let mut m = Map::new();
+                $(m.insert(stringify!($f).into(), self.$f.json());)*
+                Value::Object(m)
+            }
+            fn random(r: &mut Rng) -> Self {
+                Self { $($f: Json::random(r)),* }
+            }
+        }
+    };
+}
+json_struct!(MotorCmd {
+    mode,
+    q,
+    dq,
+    tau,
+    kp,
+    kd,
+    reserve
+});
+json_struct!(BmsCmd { off, reserve });
+#[rustfmt::skip]
+json_struct!(LowCmd {
+    head, level_flag, frame_reserve, sn, version, bandwidth, motor_cmd, bms_cmd, wireless_remote, led, fan, gpio,
+    reserve, crc,
+});
+json_struct!(ImuState {
+    quaternion,
+    gyroscope,
+    accelerometer,
+    rpy,
+    temperature
+});
+#[rustfmt::skip]
+json_struct!(MotorState { mode, q, dq, ddq, tau_est, q_raw, dq_raw, ddq_raw, temperature, lost, reserve });
+#[rustfmt::skip]
+json_struct!(BmsState { version_high, version_low, status, soc, current, cycle, bq_ntc, mcu_ntc, cell_vol });
+#[rustfmt::skip]
+json_struct!(LowState {
+    head, level_flag, frame_reserve, sn, version, bandwidth, imu_state, motor_state, bms_state, foot_force,
+    foot_force_est, tick, wireless_remote, bit_flag, adc_reel, temperature_ntc1, temperature_ntc2, power_v,
+    power_a, fan_frequency, reserve, crc,
+});
+
+/// What the cross-check needs of a top-level message.
+trait Message: Json + std::fmt::Debug {
+    const KIND: &'static str;
+    fn sample(&self) -> Vec<u8>;
+    fn from_sample(bytes: &[u8]) -> Self;
+    fn crc(&self) -> u32;
+}
+
+macro_rules! message {
+    ($name:ident) => {
+        impl Message for $name {
+            const KIND: &'static str = stringify!($name);
+            fn sample(&self) -> Vec<u8> {
+                let mut out = vec![0; 4 + $name::CDR_SIZE];
+                assert_eq!(self.encode_sample(&mut out), Ok(out.len()));
+                out
+            }
+            fn from_sample(bytes: &[u8]) -> Self {
+                $name::decode_sample(bytes).unwrap_or_else(|e| panic!("Rust cannot decode it: {e:?}"))
+            }
+            fn crc(&self) -> u32 {
+                self.compute_crc()
+            }
+        }
+    };
+}
+message!(LowCmd);
+message!(LowState);
+
+/// `.venv/bin/python` with cyclonedds, or `None` (a failure under `CI_REQUIRE_PIN=1`).
+fn python() -> Option<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf();
+    let python = root.join(".venv/bin/python");
+    let ok = Command::new(&python)
+        .args(["-c", "import cyclonedds.idl"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if ok {
+        return Some(python);
+    }
+    let why = format!(
+        "{} with cyclonedds not found (bash tools/setup-venv.sh)",
+        python.display()
+    );
+    assert!(
+        std::env::var("CI_REQUIRE_PIN").as_deref() != Ok("1"),
+        "CI_REQUIRE_PIN=1: {why}"
+    );
+    println!("skipping the CycloneDDS cross-check: {why}");
+    None
+}
+
+/// Runs `go2_idl_peer.py COMMAND KIND` on one input line per message; returns its output lines.
+fn peer(python: &Path, command: &str, kind: &str, lines: &[String]) -> Vec<String> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/go2_idl_peer.py");
+    let mut child = Command::new(python)
+        .arg(&script)
+        .args([command, kind])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run go2_idl_peer.py");
+    let mut stdin = child.stdin.take().expect("stdin");
+    stdin
+        .write_all((lines.join("\n") + "\n").as_bytes())
+        .expect("write to the peer");
+    drop(stdin);
+    let out = child.wait_with_output().expect("wait for the peer");
+    assert!(
+        out.status.success(),
+        "go2_idl_peer.py {command} {kind} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got: Vec<String> = String::from_utf8(out.stdout)
+        .expect("utf-8")
+        .lines()
+        .map(String::from)
+        .collect();
+    assert_eq!(
+        got.len(),
+        lines.len(),
+        "go2_idl_peer.py {command}: one output line per message"
+    );
+    got
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn unhex(s: &str) -> Vec<u8> {
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).expect("hex"))
+        .collect()
+}
+
+/// The first field where two JSON messages differ; numbers that are floats on either side are compared
+/// bit for bit.
+fn difference(path: &str, a: &Value, b: &Value) -> Option<String> {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let (kx, ky): (Vec<_>, Vec<_>) = (x.keys().collect(), y.keys().collect());
+            if kx != ky {
+                return Some(format!("{path}: fields {kx:?} vs {ky:?}"));
+            }
+            x.iter()
+                .find_map(|(k, v)| difference(&format!("{path}.{k}"), v, &y[k]))
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            (x.iter().zip(y).enumerate()).find_map(|(i, (v, w))| difference(&format!("{path}[{i}]"), v, w))
+        }
+        (Value::Number(x), Value::Number(y)) if x.is_f64() || y.is_f64() => {
+            let (p, q) = (x.as_f64().expect("number"), y.as_f64().expect("number"));
+            (p.to_bits() != q.to_bits()).then(|| format!("{path}: {p:e} vs {q:e}"))
+        }
+        _ => (a != b).then(|| format!("{path}: {a} vs {b}")),
+    }
+}
+
+/// (a) Rust → Python decode, (b) Python encode → same bytes → Rust decode, (c) the same CRC.
+fn cross_check<M: Message>(python: &Path, messages: &[M]) {
+    let jsons: Vec<Value> = messages.iter().map(Json::json).collect();
+    let json_lines: Vec<String> = jsons.iter().map(Value::to_string).collect();
+    let rust_samples: Vec<Vec<u8>> = messages.iter().map(Message::sample).collect();
+
+    let decoded = peer(
+        python,
+        "decode",
+        M::KIND,
+        &rust_samples.iter().map(|s| hex(s)).collect::<Vec<_>>(),
+    );
+    for (i, (line, want)) in decoded.iter().zip(&jsons).enumerate() {
+        let got: Value = serde_json::from_str(line).expect("peer JSON");
+        if let Some(d) = difference(M::KIND, &got, want) {
+            panic!(
+                "{} #{i}: Python decoded Rust's sample differently at {d}",
+                M::KIND
+            );
+        }
+    }
+
+    let encoded = peer(python, "encode", M::KIND, &json_lines);
+    for (i, (line, (want, msg))) in encoded.iter().zip(rust_samples.iter().zip(&jsons)).enumerate() {
+        let sample = unhex(line);
+        assert_eq!(sample.len(), want.len(), "{} #{i}: sample length", M::KIND);
+        if let Some(at) = sample.iter().zip(want).position(|(x, y)| x != y) {
+            panic!(
+                "{} #{i}: CycloneDDS and Rust bytes differ first at offset {at}",
+                M::KIND
+            );
+        }
+        if let Some(d) = difference(M::KIND, &M::from_sample(&sample).json(), msg) {
+            panic!(
+                "{} #{i}: Rust decoded CycloneDDS's sample differently at {d}",
+                M::KIND
+            );
+        }
+    }
+
+    let crcs = peer(python, "crc", M::KIND, &json_lines);
+    for (i, (line, msg)) in crcs.iter().zip(messages).enumerate() {
+        assert_eq!(line, &format!("0x{:08x}", msg.crc()), "{} #{i}: CRC", M::KIND);
+    }
+    println!(
+        "{}: {} messages, {}-byte samples, identical bytes, fields and CRCs",
+        M::KIND,
+        messages.len(),
+        rust_samples[0].len()
+    );
+}
+
+#[test]
+fn low_cmd_matches_cyclonedds() {
+    let Some(python) = python() else { return };
+    let mut rng = Rng(0x6F32_4C6F_7743_6D64);
+    let mut sdk = LowCmd::sdk_default();
+    sdk.set_crc();
+    let mut messages = vec![LowCmd::sdk_default(), sdk];
+    messages.extend((0..COUNT).map(|_| LowCmd::random(&mut rng)));
+    cross_check(&python, &messages);
+    let crc = peer(
+        &python,
+        "crc",
+        "LowCmd",
+        &[LowCmd::sdk_default().json().to_string()],
+    );
+    assert_eq!(crc, ["0x06e577cd"], "the Python CRC of the SDK default");
+    assert_eq!(
+        LowCmd::sdk_default().compute_crc(),
+        0x06E5_77CD,
+        "the Rust CRC of the SDK default"
+    );
+}
+
+#[test]
+fn low_state_matches_cyclonedds() {
+    let Some(python) = python() else { return };
+    let mut rng = Rng(0x6F32_4C6F_7753_7461);
+    let mut messages = vec![LowState::default()];
+    messages.extend((0..COUNT).map(|_| LowState::random(&mut rng)));
+    cross_check(&python, &messages);
+}
