@@ -23,6 +23,7 @@ pub mod problem;
 pub mod reconstruct;
 pub mod robot;
 pub mod rotation;
+pub mod safety;
 pub mod scalar;
 pub mod srb;
 pub mod team;
