@@ -13,6 +13,7 @@ pub mod coupling;
 pub mod dense_qp;
 pub mod dual;
 pub mod dynamics;
+pub mod estimator;
 pub mod eval;
 pub mod friction;
 pub mod gait;

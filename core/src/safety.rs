@@ -257,6 +257,9 @@ mod tests {
         StandUp::to_home(&d, [0.0; NUM_JOINTS], 1.0).to
     }
 
+    /// An observation and the test its fault must pass.
+    type Case<'a> = (Observation<'a>, fn(&Fault) -> bool);
+
     fn obs<'a>(q: &'a [f64; NUM_JOINTS], dq: &'a [f64; NUM_JOINTS]) -> Observation<'a> {
         Observation {
             now: 1.0,
@@ -284,7 +287,7 @@ mod tests {
         m.reset();
         assert_eq!(m.check(&obs(&q, &dq)), None);
 
-        let cases: [(Observation, fn(&Fault) -> bool); 4] = [
+        let cases: [Case; 4] = [
             (
                 Observation {
                     crc_ok: false,

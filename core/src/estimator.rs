@@ -1,0 +1,365 @@
+//! State estimation of one robot: its SRB state `x = (p, θ, ṗ, ω)` (FORMULATION.md: CoM position and
+//! velocity in the world, ZYX roll/pitch/yaw, angular velocity in the world) from what a Go2 measures —
+//! the IMU's orientation quaternion, gyroscope and accelerometer, the joint encoders, and which feet the
+//! gait has in stance.
+//!
+//! # The filter
+//!
+//! The usual one of the MIT Cheetah and Unitree's legged SDK examples, in its complementary-filter form:
+//!
+//! - **Orientation and ω** straight from the IMU: `R` from the quaternion (w, x, y, z; normalised), `θ`
+//!   its ZYX angles, `ω = R ω_gyro` (the gyroscope reads the base's rate in the base frame).
+//! - **Leg odometry.** Each stance foot's sphere centre is taken as fixed in the world, so the foot
+//!   Jacobian of [`dynamics`](crate::dynamics) gives `0 = J (v_b, ω_b, q̇)`, i.e. the world velocity of the
+//!   base origin `v_odo,i = −(ω × (p_foot,i − p_base) + J_leg,i q̇_leg,i) = −J_i (0, ω_b, q̇)`, averaged
+//!   over the stance feet.
+//! - **Velocity** of the base origin (world), predicted by the accelerometer and corrected toward leg
+//!   odometry by a first-order complementary filter with time constant `τ_v`:
+//!
+//!   ```text
+//!   aₖ  = R (f_imu − ω_b × (ω_b × r_imu)) + (0, 0, −g)       f_imu the specific force a − g, base axes
+//!   v⁻  = vₖ₋₁ + dt · (aₖ₋₁ + aₖ) / 2                        (dt · aₖ right after new/reset)
+//!   vₖ  = v⁻ + k_v (v_odo − v⁻),   k_v = dt / (τ_v + dt)       (no stance foot: vₖ = v⁻)
+//!   ```
+//!
+//!   The low frequencies come from the legs (drift-free while the feet stick), the high ones from the IMU
+//!   (smooth through impacts and stance switches). A constant accelerometer bias `b` leaves a velocity
+//!   error `τ_v b`.
+//! - **Position** of the base origin: `pₖ = pₖ₋₁ + dt · (vₖ₋₁ + vₖ) / 2`; its height is corrected toward what the stance feet
+//!   imply on flat ground (sphere centres at `ground_height + foot_radius`), with time constant `τ_z`:
+//!   `z += k_z (mean_i(ground_height + foot_radius − (p_foot,i − p_base)_z) − z)`, `k_z = dt / (τ_z + dt)`.
+//!   The horizontal position is not observable and drifts with the velocity error.
+//! - **Output:** the SRB's CoM is the base-fixed point `c` = [`DerivedSrb::com_base`] (the composite CoM of
+//!   the home pose, as the NMPC's model has it): `p = p_b + R c`, `ṗ = v_b + ω × R c`.
+//!
+//! The first update after [`SrbEstimator::new`] starts the velocity at the leg odometry (zero without a
+//! stance foot), the height at the feet's and the horizontal position at zero; [`SrbEstimator::reset`]
+//! sets all of it instead.
+//!
+//! Neglected: the IMU's tangential acceleration `α × r_imu` (zero with the IMU at the base origin, the
+//! default), the foot sphere rolling (its centre moves by `ω_calf × radius` while the contact point sticks),
+//! slipping feet. The filter never panics: bad input is an [`EstimatorError`] and leaves the estimate
+//! unchanged.
+//!
+//! [`DerivedSrb::com_base`]: crate::robot::DerivedSrb::com_base
+
+use crate::dynamics::{DynamicsError, Model, NQ, NV};
+use crate::robot::{RobotDescription, LEGS, NUM_JOINTS};
+use crate::vec3::{self, M3, V3};
+
+/// Size of the SRB state this estimator gives.
+pub const NX_ESTIMATE: usize = 12;
+
+/// Why the estimator refused an input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EstimatorError {
+    /// A measurement or state entry is NaN or infinite.
+    NonFinite,
+    /// The IMU quaternion's norm is off 1 by more than [`EstimatorParams::quaternion_tolerance`].
+    NotUnitQuaternion,
+    /// `dt` is not finite, not positive or above [`EstimatorParams::max_dt`].
+    BadTimeStep,
+    /// A parameter is out of range (negative or non-finite time constant, ...).
+    BadParams,
+    /// The robot description is not physical, or gravity not finite.
+    Description,
+    /// The kinematics refused the configuration (should not happen after the checks above).
+    Dynamics(DynamicsError),
+}
+
+impl From<DynamicsError> for EstimatorError {
+    fn from(e: DynamicsError) -> Self {
+        EstimatorError::Dynamics(e)
+    }
+}
+
+/// Tuning of [`SrbEstimator`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimatorParams {
+    /// Time constant `τ_v` of the velocity's correction toward leg odometry, s (0: odometry alone while in
+    /// stance).
+    pub velocity_time_constant: f64,
+    /// Time constant `τ_z` of the height's correction toward the stance feet, s (0: the feet's height alone).
+    pub height_time_constant: f64,
+    /// Height of the flat ground, m.
+    pub ground_height: f64,
+    /// Accelerometer position in the base frame, m (the centripetal term it sees is removed).
+    pub imu_position: V3<f64>,
+    /// Largest accepted time step, s.
+    pub max_dt: f64,
+    /// Largest accepted `| |q| − 1 |` of the IMU quaternion (it is used normalised).
+    pub quaternion_tolerance: f64,
+}
+
+impl Default for EstimatorParams {
+    fn default() -> Self {
+        Self {
+            velocity_time_constant: 0.05,
+            height_time_constant: 0.1,
+            ground_height: 0.0,
+            imu_position: [0.0; 3],
+            max_dt: 0.1,
+            quaternion_tolerance: 1e-2,
+        }
+    }
+}
+
+impl EstimatorParams {
+    fn valid(&self) -> bool {
+        let time_constant = |t: f64| t.is_finite() && t >= 0.0;
+        time_constant(self.velocity_time_constant)
+            && time_constant(self.height_time_constant)
+            && self.ground_height.is_finite()
+            && self.imu_position.iter().all(|v| v.is_finite())
+            && self.max_dt.is_finite()
+            && self.max_dt > 0.0
+            && self.quaternion_tolerance.is_finite()
+            && self.quaternion_tolerance > 0.0
+            && self.quaternion_tolerance < 0.5
+    }
+}
+
+/// One sample of a Go2's sensors.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimatorMeasurement {
+    /// IMU orientation, base → world, as (w, x, y, z) (Unitree's `imu_state.quaternion` order).
+    pub quaternion: [f64; 4],
+    /// Gyroscope: the base's angular velocity in the base frame, rad/s.
+    pub gyro: V3<f64>,
+    /// Accelerometer: specific force `a − g` in the base frame (reads `+g` up when at rest), m/s².
+    pub accel: V3<f64>,
+    /// Joint angles by motor index (FR, FL, RR, RL × hip, thigh, calf), rad.
+    pub q: [f64; NUM_JOINTS],
+    /// Joint rates by motor index, rad/s.
+    pub dq: [f64; NUM_JOINTS],
+    /// Feet in stance, [`LEGS`] order.
+    pub stance: [bool; 4],
+}
+
+/// The filter of the module docs for one robot. Statically sized and `Copy`.
+#[derive(Clone, Copy, Debug)]
+pub struct SrbEstimator {
+    model: Model,
+    com_base: V3<f64>,
+    foot_radius: f64,
+    gravity: f64,
+    params: EstimatorParams,
+    /// Base origin, world, m.
+    p_base: V3<f64>,
+    /// Base origin velocity, world, m/s.
+    v_base: V3<f64>,
+    /// Whether the position and velocity have been set (by `reset` or a first update).
+    initialized: bool,
+    state: [f64; NX_ESTIMATE],
+    odometry: Option<V3<f64>>,
+    /// The previous update's world acceleration of the base origin (trapezoidal prediction).
+    a_prev: Option<V3<f64>>,
+}
+
+impl SrbEstimator {
+    /// An estimator for `desc` under gravity `gravity` (m/s², along −z), its SRB CoM the description's
+    /// [`srb`](RobotDescription::srb) `com_base`.
+    pub fn new(
+        desc: &RobotDescription,
+        gravity: f64,
+        params: EstimatorParams,
+    ) -> Result<Self, EstimatorError> {
+        if !params.valid() {
+            return Err(EstimatorError::BadParams);
+        }
+        if !gravity.is_finite() || !desc.foot_radius.is_finite() {
+            return Err(EstimatorError::Description);
+        }
+        let model = Model::new(desc, gravity).map_err(|_| EstimatorError::Description)?;
+        let srb = desc.srb().map_err(|_| EstimatorError::Description)?;
+        if !srb.com_base.iter().all(|v| v.is_finite()) {
+            return Err(EstimatorError::Description);
+        }
+        Ok(Self {
+            model,
+            com_base: srb.com_base,
+            foot_radius: desc.foot_radius,
+            gravity,
+            params,
+            p_base: [0.0; 3],
+            v_base: [0.0; 3],
+            initialized: false,
+            state: [0.0; NX_ESTIMATE],
+            odometry: None,
+            a_prev: None,
+        })
+    }
+
+    /// Restart from the SRB state `x = (p, θ, ṗ, ω)` (CoM, FORMULATION.md convention). The next update
+    /// filters from there. Fails on a non-finite entry, leaving the estimator as it was.
+    pub fn reset(&mut self, initial_state: &[f64; NX_ESTIMATE]) -> Result<(), EstimatorError> {
+        if !initial_state.iter().all(|v| v.is_finite()) {
+            return Err(EstimatorError::NonFinite);
+        }
+        let x = initial_state;
+        let r = crate::rotation::rotation([x[3], x[4], x[5]]);
+        let c = vec3::mul(&r, self.com_base);
+        let omega = [x[9], x[10], x[11]];
+        self.p_base = vec3::sub([x[0], x[1], x[2]], c);
+        self.v_base = vec3::sub([x[6], x[7], x[8]], vec3::cross(omega, c));
+        self.initialized = true;
+        self.state = *x;
+        self.odometry = None;
+        self.a_prev = None;
+        Ok(())
+    }
+
+    /// Forget the estimate: the next update starts as after [`SrbEstimator::new`].
+    pub fn clear(&mut self) {
+        self.p_base = [0.0; 3];
+        self.v_base = [0.0; 3];
+        self.initialized = false;
+        self.state = [0.0; NX_ESTIMATE];
+        self.odometry = None;
+        self.a_prev = None;
+    }
+
+    /// The last estimate (the last successful update's or reset's).
+    pub fn state(&self) -> &[f64; NX_ESTIMATE] {
+        &self.state
+    }
+
+    /// The base origin's estimated position and velocity, world frame.
+    pub fn base(&self) -> (V3<f64>, V3<f64>) {
+        (self.p_base, self.v_base)
+    }
+
+    /// The last update's leg odometry (base origin velocity, world), `None` without a stance foot.
+    pub fn odometry(&self) -> Option<V3<f64>> {
+        self.odometry
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &EstimatorParams {
+        &self.params
+    }
+
+    /// Advance by `dt` seconds with the sensors' sample `m`, and return the SRB state estimate
+    /// `(p, θ, ṗ, ω)`. On an error the estimate is left unchanged.
+    pub fn update(
+        &mut self,
+        dt: f64,
+        m: &EstimatorMeasurement,
+    ) -> Result<[f64; NX_ESTIMATE], EstimatorError> {
+        let finite = m
+            .quaternion
+            .iter()
+            .chain(&m.gyro)
+            .chain(&m.accel)
+            .chain(&m.q)
+            .chain(&m.dq)
+            .all(|v| v.is_finite());
+        if !finite {
+            return Err(EstimatorError::NonFinite);
+        }
+        if !(dt.is_finite() && dt > 0.0 && dt <= self.params.max_dt) {
+            return Err(EstimatorError::BadTimeStep);
+        }
+        let [w, x, y, z] = m.quaternion;
+        let norm = libm::sqrt(w * w + x * x + y * y + z * z);
+        if !norm.is_finite() || (norm - 1.0).abs() > self.params.quaternion_tolerance {
+            return Err(EstimatorError::NotUnitQuaternion);
+        }
+        let quat = [x / norm, y / norm, z / norm, w / norm];
+
+        // Kinematics at the current estimate of the base position (only differences to it are used).
+        let mut q = [0.0; NQ];
+        q[0..3].copy_from_slice(&self.p_base);
+        q[3..7].copy_from_slice(&quat);
+        q[7..].copy_from_slice(&m.q);
+        let kin = self.model.kinematics(&q)?;
+        let r = kin.base().rotation;
+        let omega = vec3::mul(&r, m.gyro);
+
+        // Leg odometry and the feet's height, averaged over the stance feet.
+        let mut v = [0.0; NV];
+        v[3..6].copy_from_slice(&m.gyro);
+        v[6..].copy_from_slice(&m.dq);
+        let mut odo_sum = [0.0; 3];
+        let mut height_sum = 0.0;
+        let mut n = 0usize;
+        for leg in LEGS {
+            if !m.stance[leg.index()] {
+                continue;
+            }
+            let jac = kin.foot_jacobian(leg);
+            let foot_velocity: V3<f64> =
+                core::array::from_fn(|i| jac[i].iter().zip(&v).map(|(a, b)| a * b).sum::<f64>());
+            odo_sum = vec3::sub(odo_sum, foot_velocity);
+            let rel_z = kin.foot(leg)[2] - self.p_base[2];
+            height_sum += self.params.ground_height + self.foot_radius - rel_z;
+            n += 1;
+        }
+        let stance = if n > 0 {
+            let k = 1.0 / n as f64;
+            Some((vec3::scale(odo_sum, k), height_sum * k))
+        } else {
+            None
+        };
+
+        let centripetal = vec3::cross(m.gyro, vec3::cross(m.gyro, self.params.imu_position));
+        let mut a = vec3::mul(&r, vec3::sub(m.accel, centripetal));
+        a[2] -= self.gravity;
+        let (mut p_base, mut v_base) = (self.p_base, self.v_base);
+        if self.initialized {
+            // Predict with the IMU (trapezoidal in the acceleration once there is a previous sample).
+            let a_step = self.a_prev.map_or(a, |ap| vec3::scale(vec3::add(ap, a), 0.5));
+            v_base = vec3::add(v_base, vec3::scale(a_step, dt));
+            if let Some((odo, _)) = stance {
+                let k = gain(dt, self.params.velocity_time_constant);
+                v_base = vec3::add(v_base, vec3::scale(vec3::sub(odo, v_base), k));
+            }
+            // Trapezoidal in the velocity.
+            let v_step = vec3::scale(vec3::add(self.v_base, v_base), 0.5);
+            p_base = vec3::add(p_base, vec3::scale(v_step, dt));
+            if let Some((_, height)) = stance {
+                let k = gain(dt, self.params.height_time_constant);
+                p_base[2] += k * (height - p_base[2]);
+            }
+        } else if let Some((odo, height)) = stance {
+            v_base = odo;
+            p_base = [0.0, 0.0, height];
+        } else {
+            v_base = [0.0; 3];
+            p_base = [0.0; 3];
+        }
+
+        let c = vec3::mul(&r, self.com_base);
+        let p_com = vec3::add(p_base, c);
+        let v_com = vec3::add(v_base, vec3::cross(omega, c));
+        let theta = zyx_angles(&r);
+        let state = [
+            p_com[0], p_com[1], p_com[2], theta[0], theta[1], theta[2], v_com[0], v_com[1], v_com[2],
+            omega[0], omega[1], omega[2],
+        ];
+        if !state.iter().all(|v| v.is_finite()) {
+            return Err(EstimatorError::NonFinite);
+        }
+        self.p_base = p_base;
+        self.v_base = v_base;
+        self.initialized = true;
+        self.state = state;
+        self.odometry = stance.map(|s| s.0);
+        self.a_prev = Some(a);
+        Ok(state)
+    }
+}
+
+/// Discrete first-order gain of time constant `tau` over `dt`: `dt / (tau + dt)`, in (0, 1].
+fn gain(dt: f64, tau: f64) -> f64 {
+    dt / (tau + dt)
+}
+
+/// ZYX angles `(roll, pitch, yaw)` of a rotation `R = Rz(yaw) Ry(pitch) Rx(roll)`.
+pub fn zyx_angles(r: &M3<f64>) -> V3<f64> {
+    [
+        libm::atan2(r[2][1], r[2][2]),
+        libm::asin((-r[2][0]).clamp(-1.0, 1.0)),
+        libm::atan2(r[1][0], r[0][0]),
+    ]
+}

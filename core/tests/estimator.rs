@@ -1,0 +1,602 @@
+//! The SRB estimator against synthetic measurements: a Go2 base moving and rotating with its stance feet
+//! fixed on flat ground, joint angles solved by Newton's method on the core's own foot kinematics, joint
+//! rates by central differences of those solutions, IMU readings from the analytic trajectory.
+
+use proptest::prelude::*;
+use tandem_core::dynamics::{Model, NQ};
+use tandem_core::estimator::{EstimatorError, EstimatorMeasurement, EstimatorParams, SrbEstimator};
+use tandem_core::robot::{RobotDescription, LEGS};
+use tandem_core::rotation::rotation;
+
+const G: f64 = 9.81;
+const DT: f64 = 0.002;
+
+type V3 = [f64; 3];
+type M3 = [[f64; 3]; 3];
+
+fn mul(m: &M3, a: V3) -> V3 {
+    core::array::from_fn(|i| m[i][0] * a[0] + m[i][1] * a[1] + m[i][2] * a[2])
+}
+fn mul_t(m: &M3, a: V3) -> V3 {
+    core::array::from_fn(|i| m[0][i] * a[0] + m[1][i] * a[1] + m[2][i] * a[2])
+}
+fn cross(a: V3, b: V3) -> V3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+fn norm(a: &[f64]) -> f64 {
+    a.iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+}
+
+/// Solve the 3×3 system `m x = b` (Cramer).
+fn solve3(m: &M3, b: V3) -> V3 {
+    let det = |m: &M3| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(m);
+    core::array::from_fn(|c| {
+        let mut mc = *m;
+        for r in 0..3 {
+            mc[r][c] = b[r];
+        }
+        det(&mc) / d
+    })
+}
+
+/// (w, x, y, z) of `Rz(yaw) Ry(pitch) Rx(roll)`.
+fn quaternion_wxyz(th: V3) -> [f64; 4] {
+    let (sr, cr) = (0.5 * th[0]).sin_cos();
+    let (sp, cp) = (0.5 * th[1]).sin_cos();
+    let (sy, cy) = (0.5 * th[2]).sin_cos();
+    [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+}
+
+/// Base motion: position, velocity, acceleration of the base origin, ZYX angles and their rates.
+struct Trajectory {
+    p0: V3,
+    amp: V3,
+    freq: V3,
+    th0: V3,
+    th_amp: V3,
+    th_freq: V3,
+}
+
+struct Truth {
+    p: V3,
+    v: V3,
+    a: V3,
+    theta: V3,
+    omega: V3,
+}
+
+impl Trajectory {
+    fn at(&self, t: f64) -> Truth {
+        let s = |i: usize| (self.freq[i] * t).sin();
+        let c = |i: usize| (self.freq[i] * t).cos();
+        let p = core::array::from_fn(|i| self.p0[i] + self.amp[i] * s(i));
+        let v = core::array::from_fn(|i| self.amp[i] * self.freq[i] * c(i));
+        let a = core::array::from_fn(|i| -self.amp[i] * self.freq[i] * self.freq[i] * s(i));
+        let theta: V3 = core::array::from_fn(|i| self.th0[i] + self.th_amp[i] * (self.th_freq[i] * t).sin());
+        let rate: V3 =
+            core::array::from_fn(|i| self.th_amp[i] * self.th_freq[i] * (self.th_freq[i] * t).cos());
+        // ω = ṙ Rz Ry e_x + ṗ Rz e_y + ẏ e_z.
+        let rzy = rotation([0.0, theta[1], theta[2]]);
+        let rz = rotation([0.0, 0.0, theta[2]]);
+        let ex = [rzy[0][0], rzy[1][0], rzy[2][0]];
+        let ey = [rz[0][1], rz[1][1], rz[2][1]];
+        let omega = core::array::from_fn(|i| rate[0] * ex[i] + rate[1] * ey[i] + [0.0, 0.0, rate[2]][i]);
+        Truth {
+            p,
+            v,
+            a,
+            theta,
+            omega,
+        }
+    }
+}
+
+struct Scenario {
+    desc: RobotDescription,
+    model: Model,
+    com: V3,
+    traj: Trajectory,
+    feet: [V3; 4],
+    q_guess: [f64; 12],
+}
+
+fn config(p: V3, theta: V3, joints: &[f64; 12]) -> [f64; NQ] {
+    let w = quaternion_wxyz(theta);
+    let mut q = [0.0; NQ];
+    q[0..3].copy_from_slice(&p);
+    q[3..7].copy_from_slice(&[w[1], w[2], w[3], w[0]]);
+    q[7..].copy_from_slice(joints);
+    q
+}
+
+impl Scenario {
+    fn new(traj: Trajectory) -> Self {
+        let desc = RobotDescription::go2();
+        let model = Model::new(&desc, G).unwrap();
+        let com = desc.srb().unwrap().com_base;
+        let mut q_guess = [0.0; 12];
+        for leg in LEGS {
+            for j in 0..3 {
+                q_guess[leg.motor_index(j)] = desc.home.q[leg.index()][j];
+            }
+        }
+        let t0 = traj.at(0.0);
+        let kin = model.kinematics(&config(t0.p, t0.theta, &q_guess)).unwrap();
+        let feet = LEGS.map(|leg| {
+            let f = kin.foot(leg);
+            [f[0], f[1], desc.foot_radius]
+        });
+        let mut s = Scenario {
+            desc,
+            model,
+            com,
+            traj,
+            feet,
+            q_guess,
+        };
+        s.q_guess = s.joints(0.0);
+        s
+    }
+
+    /// Joint angles that put every foot sphere centre at its fixed world point at time `t`.
+    fn joints(&self, t: f64) -> [f64; 12] {
+        let tr = self.traj.at(t);
+        let mut q = self.q_guess;
+        for _ in 0..30 {
+            let kin = self.model.kinematics(&config(tr.p, tr.theta, &q)).unwrap();
+            let mut worst: f64 = 0.0;
+            for leg in LEGS {
+                let f = kin.foot(leg);
+                let err: V3 = core::array::from_fn(|i| f[i] - self.feet[leg.index()][i]);
+                worst = worst.max(norm(&err));
+                let jac = kin.foot_jacobian(leg);
+                let m: M3 =
+                    core::array::from_fn(|r| core::array::from_fn(|c| jac[r][6 + leg.motor_index(c)]));
+                let dq = solve3(&m, err);
+                for j in 0..3 {
+                    q[leg.motor_index(j)] -= dq[j];
+                }
+            }
+            if worst < 1e-14 {
+                break;
+            }
+        }
+        q
+    }
+
+    fn measurement(&self, t: f64) -> EstimatorMeasurement {
+        let tr = self.traj.at(t);
+        let r = rotation(tr.theta);
+        let h = 1e-5;
+        let (qp, qm) = (self.joints(t + h), self.joints(t - h));
+        let q = self.joints(t);
+        let dq = core::array::from_fn(|k| (qp[k] - qm[k]) / (2.0 * h));
+        EstimatorMeasurement {
+            quaternion: quaternion_wxyz(tr.theta),
+            gyro: mul_t(&r, tr.omega),
+            accel: mul_t(&r, [tr.a[0], tr.a[1], tr.a[2] + G]),
+            q,
+            dq,
+            stance: [true; 4],
+        }
+    }
+
+    /// True SRB state (CoM) at `t`.
+    fn state(&self, t: f64) -> [f64; 12] {
+        let tr = self.traj.at(t);
+        let c = mul(&rotation(tr.theta), self.com);
+        let p = add(tr.p, c);
+        let v = add(tr.v, cross(tr.omega, c));
+        [
+            p[0],
+            p[1],
+            p[2],
+            tr.theta[0],
+            tr.theta[1],
+            tr.theta[2],
+            v[0],
+            v[1],
+            v[2],
+            tr.omega[0],
+            tr.omega[1],
+            tr.omega[2],
+        ]
+    }
+}
+
+fn trot_like() -> Trajectory {
+    let h = RobotDescription::go2().home_stand_height();
+    Trajectory {
+        p0: [0.3, -0.2, h],
+        amp: [0.04, 0.03, 0.025],
+        freq: [5.0, 7.0, 9.0],
+        th0: [0.0, 0.0, 0.4],
+        th_amp: [0.06, 0.08, 0.1],
+        th_freq: [6.0, 4.0, 3.0],
+    }
+}
+
+struct Errors {
+    pos: f64,
+    z: f64,
+    theta: f64,
+    vel: f64,
+    omega: f64,
+}
+
+fn errors(est: &[f64; 12], truth: &[f64; 12]) -> Errors {
+    let d: Vec<f64> = (0..12).map(|i| est[i] - truth[i]).collect();
+    Errors {
+        pos: norm(&d[0..3]),
+        z: d[2].abs(),
+        theta: (3..6).map(|i| wrap(d[i]).abs()).fold(0.0, f64::max),
+        vel: norm(&d[6..9]),
+        omega: norm(&d[9..12]),
+    }
+}
+
+/// Simple seeded Gaussian noise (xorshift64* and Box–Muller).
+struct Noise(u64);
+impl Noise {
+    fn uniform(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        ((self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    fn gauss(&mut self, sigma: f64) -> f64 {
+        let (u, v) = (self.uniform(), self.uniform());
+        sigma * (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    }
+}
+
+#[test]
+fn synthetic_measurements_are_consistent() {
+    // The synthesized feet really stay put, and the finite-difference joint rates keep them still.
+    let s = Scenario::new(trot_like());
+    for k in 0..20 {
+        let t = 0.037 * k as f64;
+        let tr = s.traj.at(t);
+        let m = s.measurement(t);
+        let kin = s.model.kinematics(&config(tr.p, tr.theta, &m.q)).unwrap();
+        let r = rotation(tr.theta);
+        let vb = mul_t(&r, tr.v);
+        let mut v = [0.0; 18];
+        v[0..3].copy_from_slice(&vb);
+        v[3..6].copy_from_slice(&m.gyro);
+        v[6..].copy_from_slice(&m.dq);
+        for leg in LEGS {
+            let f = kin.foot(leg);
+            let err: Vec<f64> = (0..3).map(|i| f[i] - s.feet[leg.index()][i]).collect();
+            assert!(norm(&err) < 1e-12, "foot {leg:?} off by {}", norm(&err));
+            let jac = kin.foot_jacobian(leg);
+            let fv: Vec<f64> = (0..3).map(|i| (0..18).map(|k| jac[i][k] * v[k]).sum()).collect();
+            assert!(norm(&fv) < 1e-7, "foot {leg:?} moves at {}", norm(&fv));
+        }
+    }
+}
+
+#[test]
+fn velocity_converges_orientation_exact_position_drift_small() {
+    let s = Scenario::new(trot_like());
+    let mut est = SrbEstimator::new(&s.desc, G, EstimatorParams::default()).unwrap();
+    // Start with the truth, but 0.3 m/s, 0.2 m/s, 0.1 m/s off in velocity and 2 cm off in height.
+    let mut x0 = s.state(0.0);
+    x0[2] += 0.02;
+    x0[6] += 0.3;
+    x0[7] -= 0.2;
+    x0[8] += 0.1;
+    est.reset(&x0).unwrap();
+    let (mut max_vel, mut max_theta, mut max_omega, mut max_z) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let steps = (3.0 / DT) as usize;
+    let mut last = Errors {
+        pos: 0.0,
+        z: 0.0,
+        theta: 0.0,
+        vel: 0.0,
+        omega: 0.0,
+    };
+    for k in 1..=steps {
+        let t = k as f64 * DT;
+        let x = est.update(DT, &s.measurement(t)).unwrap();
+        let e = errors(&x, &s.state(t));
+        max_theta = max_theta.max(e.theta);
+        max_omega = max_omega.max(e.omega);
+        if t >= 0.5 {
+            max_vel = max_vel.max(e.vel);
+        }
+        if t >= 1.0 {
+            max_z = max_z.max(e.z);
+        }
+        last = e;
+    }
+    eprintln!(
+        "noise-free: max |v err| after 0.5 s {max_vel:.2e} m/s, max θ err {max_theta:.2e}, \
+         max ω err {max_omega:.2e}, max z err after 1 s {max_z:.2e} m, final |p err| {:.2e} m",
+        last.pos
+    );
+    assert!(max_vel < 1e-4, "velocity error {max_vel}");
+    assert!(max_theta < 1e-12, "orientation error {max_theta}");
+    assert!(max_omega < 1e-12, "ω error {max_omega}");
+    assert!(max_z < 1e-5, "height error {max_z}");
+    // The horizontal position picks up the initial velocity error integrated over ~τ_v (0.3 m/s · 0.05 s
+    // ≈ 1.5 cm, then frozen): bounded, not growing.
+    assert!(last.pos < 0.03, "position error {}", last.pos);
+}
+
+#[test]
+fn exact_start_drifts_little_over_ten_seconds() {
+    let s = Scenario::new(trot_like());
+    let mut est = SrbEstimator::new(&s.desc, G, EstimatorParams::default()).unwrap();
+    est.reset(&s.state(0.0)).unwrap();
+    let mut max = (0.0f64, 0.0f64);
+    let steps = (10.0 / DT) as usize;
+    for k in 1..=steps {
+        let t = k as f64 * DT;
+        let x = est.update(DT, &s.measurement(t)).unwrap();
+        let e = errors(&x, &s.state(t));
+        max = (max.0.max(e.pos), max.1.max(e.vel));
+    }
+    eprintln!(
+        "exact start, 10 s: max |p err| {:.2e} m, max |v err| {:.2e} m/s",
+        max.0, max.1
+    );
+    assert!(max.0 < 1e-5, "position drift {}", max.0);
+    assert!(max.1 < 1e-4, "velocity error {}", max.1);
+}
+
+#[test]
+fn first_update_starts_at_leg_odometry() {
+    let s = Scenario::new(trot_like());
+    let mut est = SrbEstimator::new(&s.desc, G, EstimatorParams::default()).unwrap();
+    let t = 0.123;
+    let x = est.update(DT, &s.measurement(t)).unwrap();
+    let truth = s.state(t);
+    let e = errors(&x, &truth);
+    assert!(e.vel < 1e-6, "velocity {}", e.vel);
+    assert!(e.z < 1e-9, "height {}", e.z);
+    assert!(e.theta < 1e-12 && e.omega < 1e-12);
+    // Horizontal position starts at the base origin over (0, 0).
+    let (pb, _) = est.base();
+    assert_eq!((pb[0], pb[1]), (0.0, 0.0));
+}
+
+#[test]
+fn swing_legs_are_ignored() {
+    // FL and RR in swing with garbage joint rates: the estimate is as good as with four feet.
+    let s = Scenario::new(trot_like());
+    let mut est = SrbEstimator::new(&s.desc, G, EstimatorParams::default()).unwrap();
+    est.reset(&s.state(0.0)).unwrap();
+    let mut max_vel = 0.0f64;
+    for k in 1..=1000 {
+        let t = k as f64 * DT;
+        let mut m = s.measurement(t);
+        m.stance = [true, false, false, true];
+        for j in 0..3 {
+            m.dq[3 + j] = 10.0 * (t * (j + 1) as f64).sin();
+            m.dq[6 + j] = -7.0;
+        }
+        let x = est.update(DT, &m).unwrap();
+        max_vel = max_vel.max(errors(&x, &s.state(t)).vel);
+    }
+    assert!(max_vel < 1e-4, "velocity error {max_vel}");
+}
+
+#[test]
+fn flight_integrates_the_imu() {
+    // No stance foot: velocity and position follow the accelerometer alone (ballistic with R f + g).
+    let desc = RobotDescription::go2();
+    let mut est = SrbEstimator::new(&desc, G, EstimatorParams::default()).unwrap();
+    let x0 = [0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 0.0, 2.0, 0.0, 0.0, 0.0];
+    est.reset(&x0).unwrap();
+    let m = EstimatorMeasurement {
+        quaternion: [1.0, 0.0, 0.0, 0.0],
+        gyro: [0.0; 3],
+        accel: [0.0; 3], // free fall
+        q: [0.0; 12],
+        dq: [0.0; 12],
+        stance: [false; 4],
+    };
+    let mut x = x0;
+    for _ in 0..100 {
+        x = est.update(0.002, &m).unwrap();
+    }
+    let t = 0.2;
+    assert!((x[6] - 1.0).abs() < 1e-12);
+    assert!((x[8] - (2.0 - G * t)).abs() < 1e-9, "vz {}", x[8]);
+    assert!((x[0] - 0.2).abs() < 1e-9);
+    // Trapezoidal integration is exact for a constant acceleration.
+    let z = 0.5 + 2.0 * t - 0.5 * G * t * t;
+    assert!((x[2] - z).abs() < 1e-9, "z {} vs {z}", x[2]);
+}
+
+#[test]
+fn imu_noise_and_bias_stay_bounded() {
+    let s = Scenario::new(trot_like());
+    let mut est = SrbEstimator::new(&s.desc, G, EstimatorParams::default()).unwrap();
+    est.reset(&s.state(0.0)).unwrap();
+    let mut noise = Noise(0x1234_5678_9abc_def1);
+    // Gyro σ 0.02 rad/s, accelerometer σ 0.2 m/s² plus a bias (0.1, −0.1, 0.1) m/s², orientation σ 0.005 rad,
+    // per sample at 500 Hz.
+    let bias = [0.1, -0.1, 0.1];
+    let (mut max_vel, mut max_theta, mut max_z, mut rms_vel, mut n) = (0.0f64, 0.0f64, 0.0f64, 0.0, 0);
+    let steps = (5.0 / DT) as usize;
+    let mut last_pos = 0.0;
+    for k in 1..=steps {
+        let t = k as f64 * DT;
+        let mut m = s.measurement(t);
+        let tr = s.traj.at(t);
+        let th: V3 = core::array::from_fn(|i| tr.theta[i] + noise.gauss(0.005));
+        m.quaternion = quaternion_wxyz(th);
+        for i in 0..3 {
+            m.gyro[i] += noise.gauss(0.02);
+            m.accel[i] += bias[i] + noise.gauss(0.2);
+        }
+        let x = est.update(DT, &m).unwrap();
+        let e = errors(&x, &s.state(t));
+        max_theta = max_theta.max(e.theta);
+        if t >= 0.5 {
+            max_vel = max_vel.max(e.vel);
+            max_z = max_z.max(e.z);
+            rms_vel += e.vel * e.vel;
+            n += 1;
+        }
+        last_pos = e.pos;
+    }
+    let rms_vel = (rms_vel / n as f64).sqrt();
+    eprintln!(
+        "IMU noise: max |v err| {max_vel:.2e} m/s (rms {rms_vel:.2e}), max θ err {max_theta:.2e} rad, \
+         max z err {max_z:.2e} m, |p err| after 5 s {last_pos:.2e} m"
+    );
+    assert!(max_theta < 0.03, "orientation error {max_theta}");
+    assert!(max_vel < 0.05, "velocity error {max_vel}");
+    assert!(rms_vel < 0.02, "velocity rms error {rms_vel}");
+    assert!(max_z < 0.01, "height error {max_z}");
+    assert!(last_pos < 0.1, "position error {last_pos}");
+}
+
+#[test]
+fn bad_input_is_an_error_and_leaves_the_estimate() {
+    let s = Scenario::new(trot_like());
+    let mut est = SrbEstimator::new(&s.desc, G, EstimatorParams::default()).unwrap();
+    est.reset(&s.state(0.0)).unwrap();
+    let good = s.measurement(DT);
+    let before = *est.state();
+    let check = |est: &mut SrbEstimator, dt: f64, m: &EstimatorMeasurement, want: EstimatorError| {
+        assert_eq!(est.update(dt, m), Err(want));
+        assert_eq!(*est.state(), before);
+    };
+    for dt in [0.0, -DT, f64::NAN, f64::INFINITY, 0.2] {
+        check(&mut est, dt, &good, EstimatorError::BadTimeStep);
+    }
+    let mut m = good;
+    m.quaternion = [1.5, 0.0, 0.0, 0.0];
+    check(&mut est, DT, &m, EstimatorError::NotUnitQuaternion);
+    m.quaternion = [0.0; 4];
+    check(&mut est, DT, &m, EstimatorError::NotUnitQuaternion);
+    m.quaternion = [1e200, 0.0, 0.0, 1e200];
+    check(&mut est, DT, &m, EstimatorError::NotUnitQuaternion);
+    for field in 0..5 {
+        let mut m = good;
+        match field {
+            0 => m.quaternion[2] = f64::NAN,
+            1 => m.gyro[1] = f64::NAN,
+            2 => m.accel[0] = f64::INFINITY,
+            3 => m.q[7] = f64::NAN,
+            _ => m.dq[11] = f64::NEG_INFINITY,
+        }
+        check(&mut est, DT, &m, EstimatorError::NonFinite);
+    }
+    // Overflowing (finite) rates: refused, not stored.
+    let mut m = good;
+    m.dq = [1e308; 12];
+    m.gyro = [1e308; 3];
+    assert!(est.update(DT, &m).is_err());
+    assert_eq!(*est.state(), before);
+    let mut x = s.state(0.0);
+    x[4] = f64::NAN;
+    assert_eq!(est.reset(&x), Err(EstimatorError::NonFinite));
+    assert_eq!(*est.state(), before);
+    // Still works afterwards.
+    assert!(est.update(DT, &good).is_ok());
+
+    let bad_params = [
+        EstimatorParams {
+            velocity_time_constant: -1.0,
+            ..Default::default()
+        },
+        EstimatorParams {
+            height_time_constant: f64::NAN,
+            ..Default::default()
+        },
+        EstimatorParams {
+            max_dt: 0.0,
+            ..Default::default()
+        },
+        EstimatorParams {
+            quaternion_tolerance: 0.0,
+            ..Default::default()
+        },
+        EstimatorParams {
+            imu_position: [f64::NAN, 0.0, 0.0],
+            ..Default::default()
+        },
+    ];
+    for p in bad_params {
+        assert_eq!(
+            SrbEstimator::new(&s.desc, G, p).err(),
+            Some(EstimatorError::BadParams)
+        );
+    }
+    assert_eq!(
+        SrbEstimator::new(&s.desc, f64::NAN, EstimatorParams::default()).err(),
+        Some(EstimatorError::Description)
+    );
+    let mut desc = s.desc;
+    desc.trunk.mass = f64::NAN;
+    assert_eq!(
+        SrbEstimator::new(&desc, G, EstimatorParams::default()).err(),
+        Some(EstimatorError::Description)
+    );
+}
+
+fn any_f64() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        -10.0f64..10.0,
+        prop::num::f64::ANY,
+        Just(f64::NAN),
+        Just(1e308),
+        Just(-1e308),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+    /// Arbitrary numbers never panic, and an accepted update gives a finite state.
+    #[test]
+    fn arbitrary_input_never_panics(
+        quat in prop::array::uniform4(any_f64()),
+        gyro in prop::array::uniform3(any_f64()),
+        accel in prop::array::uniform3(any_f64()),
+        q in prop::array::uniform12(any_f64()),
+        dq in prop::array::uniform12(any_f64()),
+        stance in prop::array::uniform4(any::<bool>()),
+        dt in any_f64(),
+        normalize in any::<bool>(),
+        steps in 1usize..4,
+    ) {
+        let desc = RobotDescription::go2();
+        let mut est = SrbEstimator::new(&desc, G, EstimatorParams::default()).unwrap();
+        let n = norm(&quat);
+        let quaternion = if normalize && n.is_finite() && n > 1e-3 {
+            quat.map(|c| c / n)
+        } else {
+            quat
+        };
+        let m = EstimatorMeasurement { quaternion, gyro, accel, q, dq, stance };
+        for _ in 0..steps {
+            if let Ok(x) = est.update(dt, &m) {
+                prop_assert!(x.iter().all(|v| v.is_finite()));
+            }
+        }
+    }
+}
