@@ -24,7 +24,7 @@ fi
 
 want="$(sha256sum "$req" | cut -d' ' -f1)"
 have="$(cat "$stamp" 2>/dev/null || true)"
-if [ "$want" != "$have" ] || ! "$venv/bin/python" -c 'import casadi, numpy, pinocchio, cyclonedds' 2>/dev/null; then
+if [ "$want" != "$have" ] || ! "$venv/bin/python" -c 'import casadi, numpy, pinocchio, cyclonedds, mcap' 2>/dev/null; then
     echo "setup-venv: installing $req" >&2
     "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$req"
     echo "$want" > "$stamp"

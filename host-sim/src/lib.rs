@@ -3,6 +3,7 @@
 
 pub mod evaluate;
 pub mod instance;
+pub mod mcap;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod noise;

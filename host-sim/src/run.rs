@@ -481,7 +481,31 @@ fn summarize(
     }
 }
 
-/// Writes a run's `summary.json`, `steps.jsonl` and (unless `plots` is false) its plots into `dir`; returns
+/// The run as an MCAP file for Foxglove: the header on `/tandem/scenario`, every tick's record (states,
+/// plan, GRFs, wrenches, `h`, solver) on `/tandem/step` at its simulated time, the summary on
+/// `/tandem/summary` at the end.
+fn write_mcap(path: &Path, out: &RunOutput) -> Result<()> {
+    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut w = crate::mcap::McapWriter::new(file)?;
+    let object = r#"{"type": "object"}"#;
+    let scenario = w.channel("/tandem/scenario", "tandem.RunHeader", object)?;
+    let step = w.channel("/tandem/step", "tandem.StepRecord", object)?;
+    let summary = w.channel("/tandem/summary", "tandem.Summary", object)?;
+    let ns = |t: f64| (t.max(0.0) * 1e9).round() as u64;
+    w.message(scenario, 0, &serde_json::to_vec(&out.header)?)?;
+    for s in &out.steps {
+        w.message(step, ns(s.t), &serde_json::to_vec(s)?)?;
+    }
+    w.message(
+        summary,
+        ns(out.summary.duration_s),
+        &serde_json::to_vec(&out.summary)?,
+    )?;
+    w.finish()?;
+    Ok(())
+}
+
+/// Writes a run's `summary.json`, `steps.jsonl`, `run.mcap` and (unless `plots` is false) its plots into `dir`; returns
 /// the paths written.
 pub fn write_outputs(dir: &Path, out: &RunOutput, plots: bool) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -490,7 +514,9 @@ pub fn write_outputs(dir: &Path, out: &RunOutput, plots: bool) -> Result<Vec<Pat
         .with_context(|| format!("writing {}", summary.display()))?;
     let log = dir.join("steps.jsonl");
     write_log(&log, &out.header, &out.steps)?;
-    let mut written = vec![summary, log];
+    let mcap = dir.join("run.mcap");
+    write_mcap(&mcap, out).with_context(|| format!("writing {}", mcap.display()))?;
+    let mut written = vec![summary, log, mcap];
     if plots {
         written.extend(crate::plot::write_run_plots(dir, &out.header, &out.steps)?);
     }

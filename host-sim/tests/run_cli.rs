@@ -32,8 +32,8 @@ fn read_json(path: &Path) -> Value {
 
 const PLOTS: [&str; 5] = ["layout", "velocity", "yaw", "forces", "barrier"];
 
-/// The main job leaves a summary that says the team arrived safely, the log, and every plot; `plot`
-/// redraws the plots from the log alone.
+/// The main job leaves a summary that says the team arrived safely, the log, the MCAP telemetry and every
+/// plot; `plot` redraws the plots from the log alone.
 #[test]
 fn main_job_runs_exp1_and_leaves_plots_and_summary() {
     let dir = tempfile::tempdir().unwrap();
@@ -80,11 +80,52 @@ fn main_job_runs_exp1_and_leaves_plots_and_summary() {
         }
     };
     check_plots();
+    check_mcap(&out_dir.join("run.mcap"), 1500);
     for name in PLOTS {
         std::fs::remove_file(out_dir.join(format!("{name}.png"))).unwrap();
     }
     tandem_sim(&["plot", o]);
     check_plots();
+}
+
+/// The run's MCAP file, read by the official `mcap` Python reader (tools/mcap_check.py): the three topics,
+/// one message per tick at its simulated time, the records decoding to what the summary says. CI has the
+/// venv (`CI_REQUIRE_PIN=1`); elsewhere a missing venv skips this part with a note.
+fn check_mcap(path: &Path, ticks: u64) {
+    let python = root().join(".venv/bin/python");
+    if !python.exists() {
+        assert!(
+            std::env::var("CI_REQUIRE_PIN").is_err(),
+            "CI needs the venv ({})",
+            python.display()
+        );
+        println!(
+            "note: no {}: the MCAP check is skipped (run tools/setup-venv.sh)",
+            python.display()
+        );
+        return;
+    }
+    let out = Command::new(&python)
+        .arg(root().join("tools/mcap_check.py"))
+        .arg(path)
+        .output()
+        .expect("run tools/mcap_check.py");
+    assert!(
+        out.status.success(),
+        "mcap reader failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let topics: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(topics["/tandem/scenario"]["count"], 1);
+    assert_eq!(topics["/tandem/scenario"]["first"]["scenario"], "exp1");
+    let step = &topics["/tandem/step"];
+    assert_eq!(step["count"].as_u64(), Some(ticks));
+    assert_eq!(step["schema_encoding"], "jsonschema");
+    assert_eq!(step["message_encoding"], "json");
+    assert_eq!(step["first_time_ns"].as_u64(), Some(0));
+    let last_t = step["last"]["t"].as_f64().unwrap();
+    assert_eq!(step["last_time_ns"].as_u64(), Some((last_t * 1e9).round() as u64));
+    assert_eq!(topics["/tandem/summary"]["first"]["reached_goal"], true);
 }
 
 #[test]
