@@ -1,0 +1,296 @@
+//! The Go2 low-level DDS link over rustdds: a participant, a reader of `rt/lowstate` and a writer of
+//! `rt/lowcmd`, keyless, best effort, with samples (de)serialized by [`tandem_core::wire::go2`].
+//!
+//! Loopback: the participant is built with `with_only_networks([127.0.0.1])`, so rustdds joins, sends
+//! multicast on, and advertises (as unicast locators) only the interfaces that hold 127.0.0.1. Linux's `lo`
+//! has no `MULTICAST` flag, so that is no multicast at all; discovery is rustdds's same-host loopback path
+//! (`same_host_loopback`, on by default): SPDP by unicast to 127.0.0.1 on the well-known ports, which a
+//! CycloneDDS peer pinned to `lo` with multicast off and the peer 127.0.0.1 (tools/cyclonedds-lo.xml) answers.
+//! rustdds keeps a remote reader's loopback locators and sends it data on them once the peer's traffic has
+//! come from a loopback address. `with_only_networks` is not a socket-level filter: the unicast sockets
+//! still bind the wildcard address (rustdds cannot bind 127.0.0.1 only), so a participant on another
+//! interface that reached those ports and advertised non-loopback locators would get unicast replies.
+
+use std::fmt;
+use std::marker::PhantomData;
+use std::net::{IpAddr, Ipv4Addr};
+
+use bytes::Bytes;
+use rustdds::no_key::{
+    DataReader, DataWriter, Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter,
+};
+use rustdds::policy::{Durability, History, Reliability};
+use rustdds::{
+    DataWriterStatus, DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder,
+    RepresentationIdentifier, StatusEvented, TopicKind,
+};
+use tandem_core::wire::go2::{LowCmd, LowState};
+use tandem_core::wire::WireError;
+
+/// Topic of the robot's state, robot → host.
+pub const LOWSTATE_TOPIC: &str = "rt/lowstate";
+/// Topic of the host's command, host → robot.
+pub const LOWCMD_TOPIC: &str = "rt/lowcmd";
+/// Wire type name of [`LowState`].
+pub const LOWSTATE_TYPE: &str = "unitree_go::msg::dds_::LowState_";
+/// Wire type name of [`LowCmd`].
+pub const LOWCMD_TYPE: &str = "unitree_go::msg::dds_::LowCmd_";
+
+/// A sample that does not decode, or a message that does not encode, as a `std::error::Error`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CodecError(pub WireError);
+
+impl fmt::Display for CodecError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            WireError::Short => f.write_str("sample too short for the message"),
+            WireError::Trailing => f.write_str("bytes left over after the message"),
+            WireError::Header => f.write_str("encapsulation is not XCDR1 little endian"),
+        }
+    }
+}
+
+impl std::error::Error for CodecError {}
+
+/// A Go2 message that the [`Go2Cdr`] adapter carries: the payload codec of `tandem_core::wire::go2`.
+pub trait Go2Message: Sized {
+    /// XCDR1 payload size (no encapsulation header).
+    const CDR_SIZE: usize;
+    /// Writes the payload into `out`.
+    fn encode_payload(&self, out: &mut [u8]) -> Result<usize, WireError>;
+    /// Reads a payload of exactly one message.
+    fn decode_payload(bytes: &[u8]) -> Result<Self, WireError>;
+}
+
+impl Go2Message for LowState {
+    const CDR_SIZE: usize = LowState::CDR_SIZE;
+    fn encode_payload(&self, out: &mut [u8]) -> Result<usize, WireError> {
+        self.encode(out)
+    }
+    fn decode_payload(bytes: &[u8]) -> Result<Self, WireError> {
+        LowState::decode(bytes)
+    }
+}
+
+impl Go2Message for LowCmd {
+    const CDR_SIZE: usize = LowCmd::CDR_SIZE;
+    fn encode_payload(&self, out: &mut [u8]) -> Result<usize, WireError> {
+        self.encode(out)
+    }
+    fn decode_payload(bytes: &[u8]) -> Result<Self, WireError> {
+        LowCmd::decode(bytes)
+    }
+}
+
+/// rustdds adapter: rustdds hands over and takes the payload with the representation identifier apart
+/// (the 4-byte encapsulation header is its business), so this uses the payload `encode`/`decode`, and
+/// reads and writes XCDR1 little endian (`CDR_LE`) only.
+pub struct Go2Cdr<M>(PhantomData<M>);
+
+/// The stateless decoder of [`Go2Cdr`].
+#[derive(Debug)]
+pub struct Go2Decoder<M>(PhantomData<M>);
+
+impl<M> Clone for Go2Decoder<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<M> Copy for Go2Decoder<M> {}
+
+impl<M: Go2Message> Decode<'_, M> for Go2Decoder<M> {
+    type Error = CodecError;
+    fn decode_bytes(self, input: &[u8], encoding: RepresentationIdentifier) -> Result<M, CodecError> {
+        if encoding != RepresentationIdentifier::CDR_LE {
+            return Err(CodecError(WireError::Header));
+        }
+        // CDR end padding of a final struct: Cyclone may pad the payload to a multiple of 4. Both Go2
+        // payloads are multiples of 4 already, so anything past CDR_SIZE is a different type.
+        M::decode_payload(input).map_err(CodecError)
+    }
+}
+
+impl<M: Go2Message> DeserializerAdapter<M> for Go2Cdr<M> {
+    type Error = CodecError;
+    type Decoded = M;
+    fn supported_encodings() -> &'static [RepresentationIdentifier] {
+        &[RepresentationIdentifier::CDR_LE]
+    }
+    fn transform_decoded(decoded: M) -> M {
+        decoded
+    }
+}
+
+impl<M: Go2Message> DefaultDecoder<M> for Go2Cdr<M> {
+    type Decoder = Go2Decoder<M>;
+    const DECODER: Go2Decoder<M> = Go2Decoder(PhantomData);
+}
+
+impl<M: Go2Message> SerializerAdapter<M> for Go2Cdr<M> {
+    type Error = CodecError;
+    fn output_encoding() -> RepresentationIdentifier {
+        RepresentationIdentifier::CDR_LE
+    }
+    fn to_bytes(value: &M) -> Result<Bytes, CodecError> {
+        let mut out = vec![0u8; M::CDR_SIZE];
+        let n = value.encode_payload(&mut out).map_err(CodecError)?;
+        out.truncate(n);
+        Ok(Bytes::from(out))
+    }
+}
+
+/// The QoS of both endpoints, as Unitree's SDK subscribers and the Python peer use: best effort, volatile,
+/// keep last (deep enough that a reader that is not polled for a while loses nothing on loopback).
+pub fn go2_qos(depth: i32) -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(Reliability::BestEffort)
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth })
+        .build()
+}
+
+/// The host side of the Go2 low-level link.
+pub struct Go2Link {
+    /// Kept alive for the reader and writer.
+    pub participant: DomainParticipant,
+    /// `rt/lowstate` reader.
+    pub state: DataReader<LowState, Go2Cdr<LowState>>,
+    /// `rt/lowcmd` writer.
+    pub cmd: DataWriter<LowCmd, Go2Cdr<LowCmd>>,
+    /// Readers of `rt/lowcmd` matched, as of the last status event.
+    cmd_readers: usize,
+}
+
+/// Any failure to set up the link, as text (rustdds's errors are of several types).
+#[derive(Debug)]
+pub struct LinkError(pub String);
+
+impl fmt::Display for LinkError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for LinkError {}
+
+fn err<E: fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> LinkError {
+    move |e| LinkError(format!("{what}: {e:?}"))
+}
+
+impl Go2Link {
+    /// A participant on `domain` with a `rt/lowstate` reader and a `rt/lowcmd` writer.
+    pub fn new(domain: u16) -> Result<Self, LinkError> {
+        let participant = DomainParticipantBuilder::new(domain)
+            .with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)])
+            .same_host_loopback(true)
+            .build()
+            .map_err(err("domain participant"))?;
+        let qos = go2_qos(1024);
+        let state_topic = participant
+            .create_topic(
+                LOWSTATE_TOPIC.into(),
+                LOWSTATE_TYPE.into(),
+                &qos,
+                TopicKind::NoKey,
+            )
+            .map_err(err("topic rt/lowstate"))?;
+        let cmd_topic = participant
+            .create_topic(LOWCMD_TOPIC.into(), LOWCMD_TYPE.into(), &qos, TopicKind::NoKey)
+            .map_err(err("topic rt/lowcmd"))?;
+        let subscriber = participant.create_subscriber(&qos).map_err(err("subscriber"))?;
+        let publisher = participant.create_publisher(&qos).map_err(err("publisher"))?;
+        let state = subscriber
+            .create_datareader_no_key::<LowState, Go2Cdr<LowState>>(&state_topic, Some(qos.clone()))
+            .map_err(err("rt/lowstate reader"))?;
+        let cmd = publisher
+            .create_datawriter_no_key::<LowCmd, Go2Cdr<LowCmd>>(&cmd_topic, Some(qos))
+            .map_err(err("rt/lowcmd writer"))?;
+        Ok(Self {
+            participant,
+            state,
+            cmd,
+            cmd_readers: 0,
+        })
+    }
+
+    /// The next state received, if any (non-blocking).
+    pub fn try_take_state(&mut self) -> Result<Option<LowState>, LinkError> {
+        match self.state.take_next_sample().map_err(err("take rt/lowstate"))? {
+            Some(sample) => Ok(Some(sample.into_value())),
+            None => Ok(None),
+        }
+    }
+
+    /// Publishes one command.
+    pub fn write_cmd(&self, cmd: LowCmd) -> Result<(), LinkError> {
+        self.cmd.write(cmd, None).map_err(err("write rt/lowcmd"))
+    }
+
+    /// The DDS domain of the link.
+    pub fn domain_id(&self) -> u16 {
+        self.participant.domain_id()
+    }
+
+    /// How many readers of `rt/lowcmd` this writer has matched, from the writer's status events (rustdds's
+    /// `get_matched_subscriptions` is a placeholder that panics).
+    pub fn cmd_readers(&mut self) -> usize {
+        while let Some(status) = self.cmd.try_recv_status() {
+            if let DataWriterStatus::PublicationMatched { current, .. } = status {
+                self.cmd_readers = usize::try_from(current.count()).unwrap_or(0);
+            }
+        }
+        self.cmd_readers
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state() -> LowState {
+        let mut s = LowState {
+            head: tandem_core::wire::go2::HEAD,
+            tick: 123_456,
+            ..LowState::default()
+        };
+        for (i, m) in s.motor_state.iter_mut().enumerate() {
+            m.q = i as f32 * 0.25 - 1.0;
+            m.dq = -(i as f32) * 1.5;
+            m.temperature = i as u8;
+        }
+        s.imu_state.quaternion = [0.5, -0.5, 0.25, 0.75];
+        s.set_crc();
+        s
+    }
+
+    #[test]
+    fn adapter_round_trip_low_state() {
+        let s = state();
+        let bytes = <Go2Cdr<LowState> as SerializerAdapter<LowState>>::to_bytes(&s).unwrap();
+        assert_eq!(bytes.len(), LowState::CDR_SIZE);
+        let back = Go2Cdr::<LowState>::from_bytes(&bytes, RepresentationIdentifier::CDR_LE).unwrap();
+        assert_eq!(back, s);
+        assert!(back.crc_ok());
+    }
+
+    #[test]
+    fn adapter_round_trip_low_cmd() {
+        let mut c = LowCmd::sdk_default();
+        c.motor_cmd[7].kd = 2.0;
+        c.set_crc();
+        let bytes = <Go2Cdr<LowCmd> as SerializerAdapter<LowCmd>>::to_bytes(&c).unwrap();
+        assert_eq!(bytes.len(), LowCmd::CDR_SIZE);
+        let back = Go2Cdr::<LowCmd>::from_bytes(&bytes, RepresentationIdentifier::CDR_LE).unwrap();
+        assert_eq!(back, c);
+        assert!(back.crc_ok());
+    }
+
+    #[test]
+    fn adapter_rejects_other_encodings_and_sizes() {
+        let bytes = <Go2Cdr<LowCmd> as SerializerAdapter<LowCmd>>::to_bytes(&LowCmd::sdk_default()).unwrap();
+        assert!(Go2Cdr::<LowCmd>::from_bytes(&bytes, RepresentationIdentifier::CDR_BE).is_err());
+        assert!(Go2Cdr::<LowState>::from_bytes(&bytes, RepresentationIdentifier::CDR_LE).is_err());
+        assert!(Go2Cdr::<LowCmd>::from_bytes(&bytes[..100], RepresentationIdentifier::CDR_LE).is_err());
+    }
+}
