@@ -264,6 +264,7 @@ pub fn run_on(
                 break;
             }
         };
+        let full_order = plant.trunk_and_torques();
         steps.push(StepRecord {
             t,
             x: bodies(&x),
@@ -288,8 +289,8 @@ pub fn run_on(
             status: info.status.as_str().to_string(),
             relaxed_rows: info.relaxed_rows,
             mount_error: report.mount_error,
-            trunk_z: plant.trunk_and_torques().map(|(z, _)| z),
-            tau_max: plant.trunk_and_torques().map(|(_, t)| t),
+            trunk_z: full_order.map(|(z, _)| z),
+            tau_max: full_order.map(|(_, t)| t),
         });
         on_tick(tick + 1, ticks);
         if let Some(why) = fallen(&plant.state(), height) {

@@ -122,7 +122,7 @@ impl SweepConfig {
                 body: Body::Robot2,
                 force: [0.0, case.value, 0.0],
             }),
-            Kind::Layout => s.obstacles = random_layout(&self.base, case.value as u64 + 1000 * case.seed),
+            Kind::Layout => s.obstacles = random_layout(&self.base, case.value as u64 + 1000 * case.seed)?,
         }
         s.validate()?;
         Ok(s)
@@ -189,10 +189,14 @@ impl SweepConfig {
     }
 }
 
+/// Draws of a random layout before giving up (a base whose goal no layout can leave safe would otherwise
+/// loop forever).
+const LAYOUT_ATTEMPTS: usize = 1000;
+
 /// A random layout like exp1's: obstacles on alternate sides of the line, each cutting into a straight
 /// path's margin (offset 0.2–0.45 m), 1.1–1.6 m apart along it, and clutter 0.8–1.3 m off the line. Layouts
-/// whose goal pose would be unsafe are drawn again.
-pub fn random_layout(base: &Scenario, seed: u64) -> Vec<Obstacle> {
+/// whose goal pose would be unsafe are drawn again, a bounded number of times.
+pub fn random_layout(base: &Scenario, seed: u64) -> Result<Vec<Obstacle>> {
     let mut rng = Rng::new(seed ^ 0x5EED_1A70);
     let (a, b) = (base.start.payload_xy, base.goal.payload_xy);
     let len = crate::scenario::dist(a, b).max(1e-9);
@@ -201,7 +205,7 @@ pub fn random_layout(base: &Scenario, seed: u64) -> Vec<Obstacle> {
         xy: [a[0] + s * d[0] - off * d[1], a[1] + s * d[1] + off * d[0]],
         radius: 0.1,
     };
-    loop {
+    for _ in 0..LAYOUT_ATTEMPTS {
         let mut obstacles = Vec::new();
         let mut s = rng.range(1.0, 1.3);
         let mut side = if rng.uniform() < 0.5 { 1.0 } else { -1.0 };
@@ -217,9 +221,13 @@ pub fn random_layout(base: &Scenario, seed: u64) -> Vec<Obstacle> {
         let mut candidate = base.clone();
         candidate.obstacles = obstacles;
         if candidate.validate().is_ok() {
-            return candidate.obstacles;
+            return Ok(candidate.obstacles);
         }
     }
+    anyhow::bail!(
+        "no valid random layout for {} in {LAYOUT_ATTEMPTS} draws (seed {seed})",
+        base.name
+    )
 }
 
 /// The sweep's headline numbers (`sweep.json`).
