@@ -4,8 +4,6 @@
 //! prints each as one JSON line (with whether its CRC holds), answers each with a damping `LowCmd_` on
 //! `rt/lowcmd`, and exits 0; it exits 1 when the K states do not arrive within S seconds, 2 on bad usage.
 
-mod dds;
-
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -84,11 +82,13 @@ pub fn state_json(s: &LowState) -> serde_json::Value {
 
 fn echo(domain: u16, count: usize, timeout: Duration) -> Result<(), String> {
     let deadline = Instant::now() + timeout;
-    let mut link = dds::Go2Link::new(domain).map_err(|e| e.to_string())?;
+    let participant =
+        tandem_dds::participant(domain, std::net::Ipv4Addr::LOCALHOST).map_err(|e| e.to_string())?;
+    let mut link = tandem_dds::ControllerLink::on(&participant).map_err(|e| e.to_string())?;
     eprintln!(
         "tandem-go2: domain {}, waiting for {count} LowState_ on {}",
         link.domain_id(),
-        dds::LOWSTATE_TOPIC
+        tandem_dds::LOWSTATE_TOPIC
     );
     let cmd = damping_cmd();
     let (mut received, mut bad_crc) = (0usize, 0usize);
@@ -99,7 +99,7 @@ fn echo(domain: u16, count: usize, timeout: Duration) -> Result<(), String> {
                 timeout.as_secs_f64()
             ));
         }
-        let Some(state) = link.try_take_state().map_err(|e| e.to_string())? else {
+        let Some(state) = link.try_take().map_err(|e| e.to_string())? else {
             std::thread::sleep(Duration::from_millis(1));
             continue;
         };
@@ -115,13 +115,13 @@ fn echo(domain: u16, count: usize, timeout: Duration) -> Result<(), String> {
         }
         println!("{}", state_json(&state));
         // A best-effort writer drops what it writes before it has matched a reader: wait for the peer's.
-        while link.cmd_readers() == 0 {
+        while link.matched_readers() == 0 {
             if Instant::now() >= deadline {
                 return Err("timeout: no reader of rt/lowcmd matched".into());
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        link.write_cmd(cmd).map_err(|e| e.to_string())?;
+        link.write(cmd).map_err(|e| e.to_string())?;
     }
     eprintln!("tandem-go2: {received} LowState_ received, {bad_crc} CRC mismatches, {received} LowCmd_ sent");
     // Let the last commands leave before the participant goes.

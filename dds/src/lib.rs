@@ -1,7 +1,8 @@
-//! The Go2 low-level DDS link over rustdds: a participant, a reader of `rt/lowstate` and a writer of
-//! `rt/lowcmd`, keyless, best effort, with samples (de)serialized by [`tandem_core::wire::go2`].
+//! The Go2 low-level DDS link over rustdds, both ends of it: the controller's (reads `rt/lowstate`, writes
+//! `rt/lowcmd`) and the robot's (the other way round; what `tandem-sim bridge` plays), keyless, best
+//! effort, with samples (de)serialized by [`tandem_core::wire::go2`].
 //!
-//! Loopback: the participant is built with `with_only_networks([127.0.0.1])`, so rustdds joins, sends
+//! Networks: [`participant`] is built with `with_only_networks([address])` — on loopback 127.0.0.1 — so rustdds joins, sends
 //! multicast on, and advertises (as unicast locators) only the interfaces that hold 127.0.0.1. Linux's `lo`
 //! has no `MULTICAST` flag, so that is no multicast at all; discovery is rustdds's same-host loopback path
 //! (`same_host_loopback`, on by default): SPDP by unicast to 127.0.0.1 on the well-known ports, which a
@@ -53,7 +54,11 @@ impl fmt::Display for CodecError {
 impl std::error::Error for CodecError {}
 
 /// A Go2 message that the [`Go2Cdr`] adapter carries: the payload codec of `tandem_core::wire::go2`.
-pub trait Go2Message: Sized {
+pub trait Go2Message: Sized + fmt::Debug {
+    /// The topic it travels on.
+    const TOPIC: &'static str;
+    /// Its type name on the wire.
+    const TYPE: &'static str;
     /// XCDR1 payload size (no encapsulation header).
     const CDR_SIZE: usize;
     /// Writes the payload into `out`.
@@ -63,6 +68,8 @@ pub trait Go2Message: Sized {
 }
 
 impl Go2Message for LowState {
+    const TOPIC: &'static str = LOWSTATE_TOPIC;
+    const TYPE: &'static str = LOWSTATE_TYPE;
     const CDR_SIZE: usize = LowState::CDR_SIZE;
     fn encode_payload(&self, out: &mut [u8]) -> Result<usize, WireError> {
         self.encode(out)
@@ -73,6 +80,8 @@ impl Go2Message for LowState {
 }
 
 impl Go2Message for LowCmd {
+    const TOPIC: &'static str = LOWCMD_TOPIC;
+    const TYPE: &'static str = LOWCMD_TYPE;
     const CDR_SIZE: usize = LowCmd::CDR_SIZE;
     fn encode_payload(&self, out: &mut [u8]) -> Result<usize, WireError> {
         self.encode(out)
@@ -150,19 +159,7 @@ pub fn go2_qos(depth: i32) -> QosPolicies {
         .build()
 }
 
-/// The host side of the Go2 low-level link.
-pub struct Go2Link {
-    /// Kept alive for the reader and writer.
-    pub participant: DomainParticipant,
-    /// `rt/lowstate` reader.
-    pub state: DataReader<LowState, Go2Cdr<LowState>>,
-    /// `rt/lowcmd` writer.
-    pub cmd: DataWriter<LowCmd, Go2Cdr<LowCmd>>,
-    /// Readers of `rt/lowcmd` matched, as of the last status event.
-    cmd_readers: usize,
-}
-
-/// Any failure to set up the link, as text (rustdds's errors are of several types).
+/// Any failure to set up or use a link, as text (rustdds's errors are of several types).
 #[derive(Debug)]
 pub struct LinkError(pub String);
 
@@ -178,69 +175,98 @@ fn err<E: fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> LinkError {
     move |e| LinkError(format!("{what}: {e:?}"))
 }
 
-impl Go2Link {
-    /// A participant on `domain` with a `rt/lowstate` reader and a `rt/lowcmd` writer.
-    pub fn new(domain: u16) -> Result<Self, LinkError> {
-        let participant = DomainParticipantBuilder::new(domain)
-            .with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)])
-            .same_host_loopback(true)
-            .build()
-            .map_err(err("domain participant"))?;
+/// A participant on `domain` that uses only the interface holding `network` (see the module docs; on
+/// loopback, 127.0.0.1).
+pub fn participant(domain: u16, network: Ipv4Addr) -> Result<DomainParticipant, LinkError> {
+    DomainParticipantBuilder::new(domain)
+        .with_only_networks([IpAddr::V4(network)])
+        .same_host_loopback(true)
+        .build()
+        .map_err(err("domain participant"))
+}
+
+/// One end of the Go2 low-level link: a reader of `In` and a writer of `Out`, on their topics
+/// ([`Go2Message::TOPIC`]). The controller's end is [`ControllerLink`], the robot's (or the simulator
+/// bridge's) [`RobotLink`].
+pub struct Link<In: Go2Message + 'static, Out: Go2Message + 'static> {
+    reader: DataReader<In, Go2Cdr<In>>,
+    writer: DataWriter<Out, Go2Cdr<Out>>,
+    /// Readers of `Out` matched, as of the last status event.
+    matched: usize,
+    domain: u16,
+}
+
+/// The controller's end: reads `rt/lowstate`, writes `rt/lowcmd`.
+pub type ControllerLink = Link<LowState, LowCmd>;
+/// The robot's end (a Go2, or `tandem-sim bridge` standing in for one): reads `rt/lowcmd`, writes
+/// `rt/lowstate`.
+pub type RobotLink = Link<LowCmd, LowState>;
+
+impl<In: Go2Message + 'static, Out: Go2Message + 'static> Link<In, Out> {
+    /// The link's reader and writer on `participant`.
+    pub fn on(participant: &DomainParticipant) -> Result<Self, LinkError> {
         let qos = go2_qos(1024);
-        let state_topic = participant
-            .create_topic(
-                LOWSTATE_TOPIC.into(),
-                LOWSTATE_TYPE.into(),
-                &qos,
-                TopicKind::NoKey,
-            )
-            .map_err(err("topic rt/lowstate"))?;
-        let cmd_topic = participant
-            .create_topic(LOWCMD_TOPIC.into(), LOWCMD_TYPE.into(), &qos, TopicKind::NoKey)
-            .map_err(err("topic rt/lowcmd"))?;
+        let in_topic = participant
+            .create_topic(In::TOPIC.into(), In::TYPE.into(), &qos, TopicKind::NoKey)
+            .map_err(err("input topic"))?;
+        let out_topic = participant
+            .create_topic(Out::TOPIC.into(), Out::TYPE.into(), &qos, TopicKind::NoKey)
+            .map_err(err("output topic"))?;
         let subscriber = participant.create_subscriber(&qos).map_err(err("subscriber"))?;
         let publisher = participant.create_publisher(&qos).map_err(err("publisher"))?;
-        let state = subscriber
-            .create_datareader_no_key::<LowState, Go2Cdr<LowState>>(&state_topic, Some(qos.clone()))
-            .map_err(err("rt/lowstate reader"))?;
-        let cmd = publisher
-            .create_datawriter_no_key::<LowCmd, Go2Cdr<LowCmd>>(&cmd_topic, Some(qos))
-            .map_err(err("rt/lowcmd writer"))?;
+        let reader = subscriber
+            .create_datareader_no_key::<In, Go2Cdr<In>>(&in_topic, Some(qos.clone()))
+            .map_err(err("reader"))?;
+        let writer = publisher
+            .create_datawriter_no_key::<Out, Go2Cdr<Out>>(&out_topic, Some(qos))
+            .map_err(err("writer"))?;
         Ok(Self {
-            participant,
-            state,
-            cmd,
-            cmd_readers: 0,
+            reader,
+            writer,
+            matched: 0,
+            domain: participant.domain_id(),
         })
     }
 
-    /// The next state received, if any (non-blocking).
-    pub fn try_take_state(&mut self) -> Result<Option<LowState>, LinkError> {
-        match self.state.take_next_sample().map_err(err("take rt/lowstate"))? {
+    /// The next sample received, if any (non-blocking).
+    pub fn try_take(&mut self) -> Result<Option<In>, LinkError> {
+        match self.reader.take_next_sample().map_err(err("take"))? {
             Some(sample) => Ok(Some(sample.into_value())),
             None => Ok(None),
         }
     }
 
-    /// Publishes one command.
-    pub fn write_cmd(&self, cmd: LowCmd) -> Result<(), LinkError> {
-        self.cmd.write(cmd, None).map_err(err("write rt/lowcmd"))
+    /// The newest sample received since the last call, if any; older ones are dropped (a controller
+    /// acts on the latest state only). Returns how many were taken with it.
+    pub fn take_latest(&mut self) -> Result<Option<(In, usize)>, LinkError> {
+        let mut latest = None;
+        let mut n = 0;
+        while let Some(m) = self.try_take()? {
+            latest = Some(m);
+            n += 1;
+        }
+        Ok(latest.map(|m| (m, n)))
+    }
+
+    /// Publishes one sample.
+    pub fn write(&self, m: Out) -> Result<(), LinkError> {
+        self.writer.write(m, None).map_err(err("write"))
     }
 
     /// The DDS domain of the link.
     pub fn domain_id(&self) -> u16 {
-        self.participant.domain_id()
+        self.domain
     }
 
-    /// How many readers of `rt/lowcmd` this writer has matched, from the writer's status events (rustdds's
+    /// How many readers of `Out` this writer has matched, from the writer's status events (rustdds's
     /// `get_matched_subscriptions` is a placeholder that panics).
-    pub fn cmd_readers(&mut self) -> usize {
-        while let Some(status) = self.cmd.try_recv_status() {
+    pub fn matched_readers(&mut self) -> usize {
+        while let Some(status) = self.writer.try_recv_status() {
             if let DataWriterStatus::PublicationMatched { current, .. } = status {
-                self.cmd_readers = usize::try_from(current.count()).unwrap_or(0);
+                self.matched = usize::try_from(current.count()).unwrap_or(0);
             }
         }
-        self.cmd_readers
+        self.matched
     }
 }
 
