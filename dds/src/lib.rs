@@ -159,6 +159,22 @@ pub fn go2_qos(depth: i32) -> QosPolicies {
         .build()
 }
 
+/// The host's `CLOCK_MONOTONIC` in nanoseconds: the clock both ends of a link stamp their logs with, so
+/// that the logs of two processes on one machine line up (`std::time::Instant` reads the same clock but
+/// does not show its value).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Any failure to set up or use a link, as text (rustdds's errors are of several types).
 #[derive(Debug)]
 pub struct LinkError(pub String);

@@ -245,13 +245,12 @@ impl TeamPlant for MujocoPlant {
     }
 }
 
-/// Runs `scenario` with the MuJoCo plant: the scene from the scenario's true payload and mounts, the
-/// robots standing at their home pose at the start.
-pub fn run_mujoco(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<RunOutput> {
+/// The MuJoCo scene of `scenario`: its true payload and mounts, the robots standing at their home pose at
+/// the start pose.
+pub fn scene(scenario: &Scenario) -> Result<SceneParams> {
     let (desc, srb) = crate::run::robot(scenario)?;
     let truth = scenario.plant_team(srb.params, TS)?;
-    let model = scenario.controller_model(srb.params, TS)?;
-    let scene = SceneParams {
+    Ok(SceneParams {
         robot: desc,
         robot_mount: truth.robot_mount,
         payload_mass: truth.payload.mass,
@@ -264,7 +263,13 @@ pub fn run_mujoco(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Res
         payload_xy: scenario.start.payload_xy,
         payload_yaw: scenario.start.yaw,
         ..SceneParams::default()
-    };
-    let mut plant = MujocoPlant::new(&scene, model.friction, scenario.gait.swing_height_m)?;
+    })
+}
+
+/// Runs `scenario` with the MuJoCo plant of [`scene`].
+pub fn run_mujoco(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<RunOutput> {
+    let (_, srb) = crate::run::robot(scenario)?;
+    let model = scenario.controller_model(srb.params, TS)?;
+    let mut plant = MujocoPlant::new(&scene(scenario)?, model.friction, scenario.gait.swing_height_m)?;
     run_on(scenario, &mut plant, on_tick)
 }
