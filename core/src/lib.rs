@@ -15,6 +15,7 @@ pub mod dual;
 pub mod dynamics;
 pub mod estimator;
 pub mod eval;
+pub mod follow;
 pub mod friction;
 pub mod gait;
 pub mod linalg;

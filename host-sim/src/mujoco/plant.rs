@@ -2,9 +2,8 @@
 //! turning each NMPC tick's plan into Go2 motor commands (`τ = τ_ff + kp (q_des − q) + kd (q̇_des − q̇)`,
 //! evaluated at every MuJoCo step as the motor drivers do, clipped to the torque limits).
 //!
-//! Per WBC step the targets come from the plan: the robot's SRB state interpolated between the plan's
-//! `x₀` and `x₁`, the plan's first GRFs and interaction wrench, the gait's contacts, and for a foot in
-//! the air the swing trajectory from where it lifted off to the planner's foothold.
+//! Per WBC step the targets come from the robot's share of the tick's plan through
+//! [`tandem_core::follow`], as in the Linux runtime.
 
 use super::sim::TeamSim;
 use super::SceneParams;
@@ -13,12 +12,12 @@ use crate::run::{run_on, RunOutput, TeamPlant, TickContext, TS};
 use crate::scenario::Scenario;
 use anyhow::Result;
 use tandem_core::dynamics::{NQ, NV};
+use tandem_core::follow::{PlanFollower, RobotPlan};
 use tandem_core::friction::FrictionParams;
-use tandem_core::gait::swing;
 use tandem_core::robot::{RobotDescription, NUM_JOINTS};
-use tandem_core::team::{lambda_offset, state_offset, NX, ROBOTS};
+use tandem_core::team::{NX, ROBOTS};
 use tandem_core::vec3;
-use tandem_core::wbc::{JointCommand, Wbc, WbcGains, WbcTargets};
+use tandem_core::wbc::{JointCommand, Wbc, WbcGains};
 
 /// WBC period (s): 500 Hz.
 pub const WBC_DT: f64 = 0.002;
@@ -30,21 +29,12 @@ pub const WBC_DT: f64 = 0.002;
 /// is really applied.
 pub const WBC_FZ_MAX: f64 = 400.0;
 
-/// Where a foot lifted off and when.
-#[derive(Clone, Copy, Debug, Default)]
-struct Liftoff {
-    at: [f64; 3],
-    t: f64,
-}
-
 pub struct MujocoPlant {
     sim: TeamSim,
     wbc: [Box<Wbc>; ROBOTS],
     desc: RobotDescription,
-    swing_height: f64,
+    follower: [PlanFollower; ROBOTS],
     commands: [[JointCommand; NUM_JOINTS]; ROBOTS],
-    liftoff: [[Liftoff; 4]; ROBOTS],
-    was_stance: [[bool; 4]; ROBOTS],
     next_wbc: f64,
     trunk_z: [f64; ROBOTS],
     tau_max: [[f64; NUM_JOINTS]; ROBOTS],
@@ -67,10 +57,8 @@ impl MujocoPlant {
             sim,
             wbc: [make()?, make()?],
             desc: scene.robot,
-            swing_height,
+            follower: [PlanFollower::new(scene.robot.foot_radius, swing_height); ROBOTS],
             commands: [[JointCommand::default(); NUM_JOINTS]; ROBOTS],
-            liftoff: [[Liftoff::default(); 4]; ROBOTS],
-            was_stance: [[true; 4]; ROBOTS],
             next_wbc: 0.0,
             trunk_z: [0.0; ROBOTS],
             tau_max: [[0.0; NUM_JOINTS]; ROBOTS],
@@ -100,58 +88,11 @@ impl MujocoPlant {
         (q, v)
     }
 
-    /// One WBC step of every robot from the tick's plan.
-    fn control(&mut self, ctx: &TickContext, ts: f64) -> Result<()> {
+    /// One WBC step of every robot toward its share of the tick's plan.
+    fn control(&mut self, plans: &[RobotPlan; ROBOTS]) -> Result<()> {
         let t = self.sim.time();
-        let alpha = ((t - ctx.tick as f64 * ts) / ts).clamp(0.0, 1.0);
-        let feet = [self.sim.foot_positions(0), self.sim.foot_positions(1)];
         for i in 0..ROBOTS {
-            let o = state_offset(i);
-            let (x0, x1) = (&ctx.plan.x[0], &ctx.plan.x[1]);
-            let lerp = |k: usize| x0[o + k] + alpha * (x1[o + k] - x0[o + k]);
-            let u = &ctx.plan.u[0];
-            let lam = lambda_offset(i);
-            let contact = ctx.problem.stages[0].contact[i];
-            let mut targets = WbcTargets {
-                com: [lerp(0), lerp(1), lerp(2)],
-                com_vel: [lerp(6), lerp(7), lerp(8)],
-                com_acc: core::array::from_fn(|k| (x1[o + 6 + k] - x0[o + 6 + k]) / ts),
-                rpy: [lerp(3), lerp(4), lerp(5)],
-                omega: [lerp(9), lerp(10), lerp(11)],
-                contact,
-                grf: core::array::from_fn(|l| ctx.grf[i][l]),
-                foot: feet[i],
-                foot_vel: [[0.0; 3]; 4],
-                foot_acc: [[0.0; 3]; 4],
-                mount_force: [u[lam], u[lam + 1], u[lam + 2]],
-                mount_torque: [u[lam + 3], u[lam + 4], 0.0],
-            };
-            for l in 0..4 {
-                if contact[l] {
-                    self.was_stance[i][l] = true;
-                    continue;
-                }
-                if self.was_stance[i][l] {
-                    self.liftoff[i][l] = Liftoff { at: feet[i][l], t };
-                    self.was_stance[i][l] = false;
-                }
-                let Some((foothold, touchdown)) = ctx.planner.swing_target(ctx.tick, ctx.measured, i, l)
-                else {
-                    continue;
-                };
-                let lift = self.liftoff[i][l];
-                let to = [foothold[0], foothold[1], foothold[2] + self.desc.foot_radius];
-                let p = swing(
-                    lift.at,
-                    to,
-                    self.swing_height,
-                    t - lift.t,
-                    touchdown as f64 * ts - lift.t,
-                );
-                targets.foot[l] = p.p;
-                targets.foot_vel[l] = p.v;
-                targets.foot_acc[l] = p.a;
-            }
+            let targets = self.follower[i].targets(&plans[i], t, &self.sim.foot_positions(i));
             let (q, v) = self.configuration(i);
             let (cmd, _) = self.wbc[i]
                 .step(&q, &v, &targets)
@@ -189,10 +130,22 @@ impl TeamPlant for MujocoPlant {
             mount_error: 0.0,
         };
         self.tau_max = [[0.0; NUM_JOINTS]; ROBOTS];
+        let plans = core::array::from_fn(|i| {
+            RobotPlan::from_nmpc(
+                i,
+                ctx.tick,
+                ctx.tick as f64 * ts,
+                ctx.problem,
+                ctx.plan,
+                ctx.planner,
+                ctx.measured,
+                &ctx.grf[i],
+            )
+        });
         let mut steps = 0;
         while self.sim.time() < end - 0.5 * dt {
             if self.sim.time() >= self.next_wbc - 0.5 * dt {
-                self.control(ctx, ts)?;
+                self.control(&plans)?;
                 self.next_wbc = self.sim.time() + WBC_DT;
             }
             let tau = self.torques();
