@@ -1,17 +1,20 @@
 #!/usr/bin/env python3
-"""The Unitree Go2 low-level messages as CycloneDDS Python IDL types: an independent peer for the Rust codec
-(core/src/wire, tests/tests/go2_wire_cyclonedds.rs).
+"""The Unitree Go2 low-level messages and Unitree's RPC envelope as CycloneDDS Python IDL types: an independent
+peer for the Rust codec (core/src/wire, tests/tests/go2_wire_cyclonedds.rs).
 
     python tools/go2_idl_peer.py encode KIND < json-lines > hex-lines   # msg.serialize(), header included
     python tools/go2_idl_peer.py decode KIND < hex-lines  > json-lines  # KIND.deserialize()
     python tools/go2_idl_peer.py crc    KIND < json-lines > crc-lines   # 0x%08x, by GO2.md's rule
 
-KIND is LowCmd or LowState. One message per line; a message is a JSON object with every field by its IDL name
-(nested structs as objects, arrays as lists), no more and no fewer. Nothing touches the network: this uses
+KIND is LowCmd, LowState, Request or Response (crc: the first two only). One message per line; a message is a
+JSON object with every field by its IDL name (nested structs as objects, arrays and sequences as lists, strings
+as strings), no more and no fewer. Nothing touches the network: this uses
 only CycloneDDS's serializer.
 
 Byte fields are IDL ``octet`` (``types.byte``), as in Unitree's C++ definitions: the bytes are the same as
-``uint8``, but a DDS reader and writer that disagree on the kind do not match (GO2.md).
+``uint8``, but a DDS reader and writer that disagree on the kind do not match (GO2.md). (unitree_sdk2_python
+declares the RPC envelope's ``binary`` as ``sequence[uint8]``; that matters only between two CycloneDDS peers,
+which compare type information. rustdds sends none.)
 
 The CRC is computed from the C struct image, which is laid out here by ``ctypes`` (the platform's C ABI with
 natural alignment), independently of the Rust layout code.
@@ -128,7 +131,56 @@ class LowState_(IdlStruct, typename="unitree_go.msg.dds_.LowState_"):
     crc: t.uint32
 
 
-KINDS = {"LowCmd": LowCmd_, "LowState": LowState_}
+@dataclass
+class RequestIdentity_(IdlStruct, typename="unitree_api.msg.dds_.RequestIdentity_"):
+    id: t.int64
+    api_id: t.int64
+
+
+@dataclass
+class RequestLease_(IdlStruct, typename="unitree_api.msg.dds_.RequestLease_"):
+    id: t.int64
+
+
+@dataclass
+class RequestPolicy_(IdlStruct, typename="unitree_api.msg.dds_.RequestPolicy_"):
+    priority: t.int32
+    noreply: bool
+
+
+@dataclass
+class RequestHeader_(IdlStruct, typename="unitree_api.msg.dds_.RequestHeader_"):
+    identity: RequestIdentity_
+    lease: RequestLease_
+    policy: RequestPolicy_
+
+
+@dataclass
+class Request_(IdlStruct, typename="unitree_api.msg.dds_.Request_"):
+    header: RequestHeader_
+    parameter: str
+    binary: t.sequence[octet]
+
+
+@dataclass
+class ResponseStatus_(IdlStruct, typename="unitree_api.msg.dds_.ResponseStatus_"):
+    code: t.int32
+
+
+@dataclass
+class ResponseHeader_(IdlStruct, typename="unitree_api.msg.dds_.ResponseHeader_"):
+    identity: RequestIdentity_
+    status: ResponseStatus_
+
+
+@dataclass
+class Response_(IdlStruct, typename="unitree_api.msg.dds_.Response_"):
+    header: ResponseHeader_
+    data: str
+    binary: t.sequence[octet]
+
+
+KINDS = {"LowCmd": LowCmd_, "LowState": LowState_, "Request": Request_, "Response": Response_}
 C_SIZES = {"LowCmd": 812, "LowState": 1180}
 
 CTYPES = {
@@ -143,12 +195,17 @@ CTYPES = {
 
 
 def describe(hint):
-    """A field's type hint as ('struct', cls) | ('array', element, length) | ('primitive', idl name)."""
+    """A field's type hint as ('struct', cls) | ('array', element, length) | ('sequence', element) |
+    ('primitive', idl name), the name of ``str`` being 'string' and of ``bool`` 'bool'."""
     if is_dataclass(hint):
         return ("struct", hint)
+    if hint in (str, bool):
+        return ("primitive", {str: "string", bool: "bool"}[hint])
     args = typing.get_args(hint)
     if isinstance(args[1], t.array):
         return ("array", args[1].subtype, args[1].length)
+    if isinstance(args[1], t.sequence):
+        return ("sequence", args[1].subtype)
     return ("primitive", args[1])
 
 
@@ -169,6 +226,12 @@ def build(hint, value):
         if len(value) != kind[2]:
             raise ValueError(f"array of {len(value)}, expected {kind[2]}")
         return [build(kind[1], v) for v in value]
+    if kind[0] == "sequence":
+        return [build(kind[1], v) for v in value]
+    if kind[1] in ("string", "bool"):
+        if not isinstance(value, {"string": str, "bool": bool}[kind[1]]):
+            raise ValueError(f"{value!r} is not a {kind[1]}")
+        return value
     return float(value) if kind[1] == "float32" else int(value)
 
 
@@ -228,6 +291,8 @@ def go2_crc(image):
 def main(argv):
     if len(argv) != 3 or argv[1] not in ("encode", "decode", "crc") or argv[2] not in KINDS:
         sys.exit(f"usage: {argv[0]} encode|decode|crc {'|'.join(KINDS)} < lines")
+    if argv[1] == "crc" and argv[2] not in C_SIZES:
+        sys.exit(f"{argv[0]}: only {'|'.join(C_SIZES)} have a CRC")
     command, kind = argv[1], argv[2]
     cls = KINDS[kind]
     for line in sys.stdin:

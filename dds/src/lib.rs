@@ -1,6 +1,7 @@
 //! The Go2 low-level DDS link over rustdds, both ends of it: the controller's (reads `rt/lowstate`, writes
 //! `rt/lowcmd`) and the robot's (the other way round; what `tandem-sim bridge` plays), keyless, best
-//! effort, with samples (de)serialized by [`tandem_core::wire::go2`].
+//! effort, with samples (de)serialized by [`tandem_core::wire::go2`]. And in [`rpc`], both ends of the
+//! `motion_switcher` RPC that releases the Go2's sport mode first, over the same kind of link.
 //!
 //! Networks: [`participant`] is built with `with_only_networks([address])` — on loopback 127.0.0.1 — so rustdds joins, sends
 //! multicast on, and advertises (as unicast locators) only the interfaces that hold 127.0.0.1. Linux's `lo`
@@ -22,11 +23,14 @@ use rustdds::no_key::{
 };
 use rustdds::policy::{Durability, History, Reliability};
 use rustdds::{
-    DataWriterStatus, DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder,
-    RepresentationIdentifier, StatusEvented, TopicKind,
+    DataReaderStatus, DataWriterStatus, DomainParticipant, DomainParticipantBuilder, QosPolicies,
+    QosPolicyBuilder, RepresentationIdentifier, StatusEvented, TopicKind,
 };
 use tandem_core::wire::go2::{LowCmd, LowState};
+use tandem_core::wire::rpc::{motion_switcher, Request, Response, REQUEST_TYPE, RESPONSE_TYPE};
 use tandem_core::wire::WireError;
+
+pub mod rpc;
 
 /// Topic of the robot's state, robot → host.
 pub const LOWSTATE_TOPIC: &str = "rt/lowstate";
@@ -47,48 +51,80 @@ impl fmt::Display for CodecError {
             WireError::Short => f.write_str("sample too short for the message"),
             WireError::Trailing => f.write_str("bytes left over after the message"),
             WireError::Header => f.write_str("encapsulation is not XCDR1 little endian"),
+            WireError::Invalid => f.write_str("a value the type does not allow"),
+            WireError::Capacity => f.write_str("a string or sequence longer than its capacity"),
         }
     }
 }
 
 impl std::error::Error for CodecError {}
 
-/// A Go2 message that the [`Go2Cdr`] adapter carries: the payload codec of `tandem_core::wire::go2`.
+/// A Go2 message that the [`Go2Cdr`] adapter carries: the payload codec of `tandem_core::wire`.
 pub trait Go2Message: Sized + fmt::Debug {
     /// The topic it travels on.
     const TOPIC: &'static str;
     /// Its type name on the wire.
     const TYPE: &'static str;
-    /// XCDR1 payload size (no encapsulation header).
-    const CDR_SIZE: usize;
+    /// The largest XCDR1 payload (no encapsulation header), the size of the encoding buffer: the low-level
+    /// messages are always this long, an RPC envelope only with text and binary at capacity.
+    const MAX_CDR_SIZE: usize;
     /// Writes the payload into `out`.
     fn encode_payload(&self, out: &mut [u8]) -> Result<usize, WireError>;
     /// Reads a payload of exactly one message.
     fn decode_payload(bytes: &[u8]) -> Result<Self, WireError>;
 }
 
-impl Go2Message for LowState {
-    const TOPIC: &'static str = LOWSTATE_TOPIC;
-    const TYPE: &'static str = LOWSTATE_TYPE;
-    const CDR_SIZE: usize = LowState::CDR_SIZE;
-    fn encode_payload(&self, out: &mut [u8]) -> Result<usize, WireError> {
-        self.encode(out)
-    }
-    fn decode_payload(bytes: &[u8]) -> Result<Self, WireError> {
-        LowState::decode(bytes)
-    }
+/// Every message's codec is its own `encode`/`decode`.
+macro_rules! go2_message {
+    ($name:ident, topic = $topic:expr, type = $type:expr, size = $size:expr) => {
+        impl Go2Message for $name {
+            const TOPIC: &'static str = $topic;
+            const TYPE: &'static str = $type;
+            const MAX_CDR_SIZE: usize = $size;
+            fn encode_payload(&self, out: &mut [u8]) -> Result<usize, WireError> {
+                self.encode(out)
+            }
+            fn decode_payload(bytes: &[u8]) -> Result<Self, WireError> {
+                $name::decode(bytes)
+            }
+        }
+    };
 }
 
-impl Go2Message for LowCmd {
-    const TOPIC: &'static str = LOWCMD_TOPIC;
-    const TYPE: &'static str = LOWCMD_TYPE;
-    const CDR_SIZE: usize = LowCmd::CDR_SIZE;
-    fn encode_payload(&self, out: &mut [u8]) -> Result<usize, WireError> {
-        self.encode(out)
+go2_message!(LowState, topic = LOWSTATE_TOPIC, type = LOWSTATE_TYPE, size = LowState::CDR_SIZE);
+go2_message!(LowCmd, topic = LOWCMD_TOPIC, type = LOWCMD_TYPE, size = LowCmd::CDR_SIZE);
+// Unitree's envelope serves every RPC service, each on its own topics; tandem calls only the motion switcher.
+go2_message!(
+    Request,
+    topic = motion_switcher::REQUEST_TOPIC,
+    type = REQUEST_TYPE,
+    size = Request::MAX_CDR_SIZE
+);
+go2_message!(
+    Response,
+    topic = motion_switcher::RESPONSE_TOPIC,
+    type = RESPONSE_TYPE,
+    size = Response::MAX_CDR_SIZE
+);
+
+/// Decodes a payload that may end in CycloneDDS's padding. Cyclone pads a sample to a multiple of 4 bytes
+/// with zeros and announces how many in the encapsulation options, but rustdds drops the options (RTPS 2.3
+/// 10.5 has receivers ignore them), so the padding reaches the decoder (a `Response_` of 33 bytes from a
+/// CycloneDDS writer arrives as 36). A message's end follows from its content, so at most one cut of 0 to 3
+/// trailing zeros decodes to a whole message: try them in turn.
+fn decode_padded<M: Go2Message>(input: &[u8]) -> Result<M, WireError> {
+    let zeros = match input.len() % 4 {
+        0 => input.iter().rev().take(3).take_while(|&&b| b == 0).count(),
+        _ => 0,
+    };
+    let mut result = M::decode_payload(input);
+    for pad in 1..=zeros {
+        if !matches!(result, Err(WireError::Trailing)) {
+            break;
+        }
+        result = M::decode_payload(&input[..input.len() - pad]);
     }
-    fn decode_payload(bytes: &[u8]) -> Result<Self, WireError> {
-        LowCmd::decode(bytes)
-    }
+    result
 }
 
 /// rustdds adapter: rustdds hands over and takes the payload with the representation identifier apart
@@ -114,9 +150,7 @@ impl<M: Go2Message> Decode<'_, M> for Go2Decoder<M> {
         if encoding != RepresentationIdentifier::CDR_LE {
             return Err(CodecError(WireError::Header));
         }
-        // CDR end padding of a final struct: Cyclone may pad the payload to a multiple of 4. Both Go2
-        // payloads are multiples of 4 already, so anything past CDR_SIZE is a different type.
-        M::decode_payload(input).map_err(CodecError)
+        decode_padded(input).map_err(CodecError)
     }
 }
 
@@ -142,7 +176,7 @@ impl<M: Go2Message> SerializerAdapter<M> for Go2Cdr<M> {
         RepresentationIdentifier::CDR_LE
     }
     fn to_bytes(value: &M) -> Result<Bytes, CodecError> {
-        let mut out = vec![0u8; M::CDR_SIZE];
+        let mut out = vec![0u8; M::MAX_CDR_SIZE];
         let n = value.encode_payload(&mut out).map_err(CodecError)?;
         out.truncate(n);
         Ok(Bytes::from(out))
@@ -209,6 +243,8 @@ pub struct Link<In: Go2Message + 'static, Out: Go2Message + 'static> {
     writer: DataWriter<Out, Go2Cdr<Out>>,
     /// Readers of `Out` matched, as of the last status event.
     matched: usize,
+    /// Writers of `In` matched, as of the last status event.
+    matched_writers: usize,
     domain: u16,
 }
 
@@ -222,24 +258,38 @@ impl<In: Go2Message + 'static, Out: Go2Message + 'static> Link<In, Out> {
     /// The link's reader and writer on `participant`.
     pub fn on(participant: &DomainParticipant) -> Result<Self, LinkError> {
         let qos = go2_qos(1024);
+        Self::with_qos(participant, &qos, qos.clone())
+    }
+
+    /// The link's reader and writer on `participant`, with their own QoS (the topics take the reader's).
+    pub(crate) fn with_qos(
+        participant: &DomainParticipant,
+        reader_qos: &QosPolicies,
+        writer_qos: QosPolicies,
+    ) -> Result<Self, LinkError> {
         let in_topic = participant
-            .create_topic(In::TOPIC.into(), In::TYPE.into(), &qos, TopicKind::NoKey)
+            .create_topic(In::TOPIC.into(), In::TYPE.into(), reader_qos, TopicKind::NoKey)
             .map_err(err("input topic"))?;
         let out_topic = participant
-            .create_topic(Out::TOPIC.into(), Out::TYPE.into(), &qos, TopicKind::NoKey)
+            .create_topic(Out::TOPIC.into(), Out::TYPE.into(), reader_qos, TopicKind::NoKey)
             .map_err(err("output topic"))?;
-        let subscriber = participant.create_subscriber(&qos).map_err(err("subscriber"))?;
-        let publisher = participant.create_publisher(&qos).map_err(err("publisher"))?;
+        let subscriber = participant
+            .create_subscriber(reader_qos)
+            .map_err(err("subscriber"))?;
+        let publisher = participant
+            .create_publisher(&writer_qos)
+            .map_err(err("publisher"))?;
         let reader = subscriber
-            .create_datareader_no_key::<In, Go2Cdr<In>>(&in_topic, Some(qos.clone()))
+            .create_datareader_no_key::<In, Go2Cdr<In>>(&in_topic, Some(reader_qos.clone()))
             .map_err(err("reader"))?;
         let writer = publisher
-            .create_datawriter_no_key::<Out, Go2Cdr<Out>>(&out_topic, Some(qos))
+            .create_datawriter_no_key::<Out, Go2Cdr<Out>>(&out_topic, Some(writer_qos))
             .map_err(err("writer"))?;
         Ok(Self {
             reader,
             writer,
             matched: 0,
+            matched_writers: 0,
             domain: participant.domain_id(),
         })
     }
@@ -284,6 +334,16 @@ impl<In: Go2Message + 'static, Out: Go2Message + 'static> Link<In, Out> {
         }
         self.matched
     }
+
+    /// How many writers of `In` this reader has matched, from the reader's status events.
+    pub(crate) fn matched_writers(&mut self) -> usize {
+        while let Some(status) = self.reader.try_recv_status() {
+            if let DataReaderStatus::SubscriptionMatched { current, .. } = status {
+                self.matched_writers = usize::try_from(current.count()).unwrap_or(0);
+            }
+        }
+        self.matched_writers
+    }
 }
 
 #[cfg(test)]
@@ -326,6 +386,34 @@ mod tests {
         let back = Go2Cdr::<LowCmd>::from_bytes(&bytes, RepresentationIdentifier::CDR_LE).unwrap();
         assert_eq!(back, c);
         assert!(back.crc_ok());
+    }
+
+    /// A 47-byte request, then as CycloneDDS sends it: padded with zeros to 48.
+    #[test]
+    fn adapter_takes_variable_sizes_and_cyclone_padding() {
+        let mut req = Request::call(7, motion_switcher::RELEASE_MODE, "{}").unwrap();
+        req.binary.extend_from_slice(&[1, 2, 3]).unwrap();
+        let bytes = <Go2Cdr<Request> as SerializerAdapter<Request>>::to_bytes(&req).unwrap();
+        assert_eq!(bytes.len(), 47);
+        let decode = |b: &[u8]| Go2Cdr::<Request>::from_bytes(b, RepresentationIdentifier::CDR_LE);
+        assert_eq!(decode(&bytes).unwrap(), req);
+        let mut padded = bytes.to_vec();
+        padded.push(0);
+        assert_eq!(decode(&padded).unwrap(), req);
+        padded.extend([0; 4]);
+        assert!(decode(&padded).is_err(), "more than 3 bytes of padding");
+        let mut garbage = bytes.to_vec();
+        garbage.push(9);
+        assert!(decode(&garbage).is_err(), "padding is zeros");
+
+        // A message that ends in zeros itself: only the cut at its real end decodes.
+        req.binary.extend_from_slice(&[0, 0]).unwrap();
+        let mut padded = <Go2Cdr<Request> as SerializerAdapter<Request>>::to_bytes(&req)
+            .unwrap()
+            .to_vec();
+        padded.extend([0; 3]);
+        assert_eq!(padded.len(), 52);
+        assert_eq!(decode(&padded).unwrap(), req);
     }
 
     #[test]

@@ -1,8 +1,9 @@
-//! `tandem_core::wire::go2` against CycloneDDS's own serializer and an independent Python CRC
-//! (`tools/go2_idl_peer.py`, in the repo's venv): for seeded random messages, Rust-encoded samples decode in
-//! Python to the same fields, Python-encoded samples are byte for byte Rust's and decode to the same fields,
-//! and both sides compute the same CRC. Floats are random finite f32 bit patterns, compared bit for bit
-//! (every finite f32 is exact in JSON's f64).
+//! `tandem_core::wire::go2` and `tandem_core::wire::rpc` against CycloneDDS's own serializer and an
+//! independent Python CRC (`tools/go2_idl_peer.py`, in the repo's venv): for seeded random messages,
+//! Rust-encoded samples decode in Python to the same fields, Python-encoded samples are byte for byte Rust's
+//! and decode to the same fields, and both sides compute the same CRC of the low-level messages. Floats are
+//! random finite f32 bit patterns, compared bit for bit (every finite f32 is exact in JSON's f64); strings
+//! mix 1- to 4-byte UTF-8 characters and JSON's escaped ones, at lengths that leave every end alignment.
 //!
 //! Without the venv (`bash tools/setup-venv.sh`) the tests skip with a note, unless `CI_REQUIRE_PIN=1`.
 
@@ -12,6 +13,7 @@ use std::process::{Command, Stdio};
 
 use serde_json::{Map, Value};
 use tandem_core::wire::go2::*;
+use tandem_core::wire::rpc::*;
 
 /// Random messages per kind, besides the fixed ones.
 const COUNT: usize = 16;
@@ -47,7 +49,55 @@ macro_rules! json_int {
         }
     )*};
 }
-json_int!(u8, u16, u32, i16, i32);
+json_int!(u8, u16, u32, i16, i32, i64);
+
+impl Json for bool {
+    fn json(&self) -> Value {
+        Value::Bool(*self)
+    }
+    fn random(r: &mut Rng) -> Self {
+        r.next() & 1 == 1
+    }
+}
+
+/// A length for a string or sequence of capacity `cap`: often the edges (empty, one to three bytes, so
+/// that what follows starts at each alignment, and full), otherwise anything.
+fn random_len(r: &mut Rng, cap: usize) -> usize {
+    match r.next() % 8 {
+        0 => 0,
+        1..=3 => (r.next() % 4) as usize,
+        4 => cap,
+        _ => (r.next() % (cap as u64 + 1)) as usize,
+    }
+}
+
+impl Json for Text {
+    fn json(&self) -> Value {
+        Value::String(self.as_str().into())
+    }
+    /// Characters of every UTF-8 width, and those JSON escapes.
+    fn random(r: &mut Rng) -> Self {
+        const CHARS: [char; 12] = ['a', 'Z', '7', '{', '}', ':', '"', '\\', '\n', 'é', '→', '🦀'];
+        let len = random_len(r, TEXT_CAPACITY);
+        let mut text = Text::new();
+        while text.len() < len {
+            let c = CHARS[(r.next() % CHARS.len() as u64) as usize];
+            let c = if text.len() + c.len_utf8() <= len { c } else { 'a' };
+            text.push(c).expect("within the capacity");
+        }
+        text
+    }
+}
+
+impl Json for Binary {
+    fn json(&self) -> Value {
+        Value::Array(self.iter().map(|&b| Value::from(b)).collect())
+    }
+    fn random(r: &mut Rng) -> Self {
+        let len = random_len(r, BINARY_CAPACITY);
+        (0..len).map(|_| r.next() as u8).collect()
+    }
+}
 
 impl Json for f32 {
     fn json(&self) -> Value {
@@ -119,35 +169,51 @@ json_struct!(LowState {
     foot_force_est, tick, wireless_remote, bit_flag, adc_reel, temperature_ntc1, temperature_ntc2, power_v,
     power_a, fan_frequency, reserve, crc,
 });
+json_struct!(RequestIdentity { id, api_id });
+json_struct!(RequestLease { id });
+json_struct!(RequestPolicy { priority, noreply });
+json_struct!(RequestHeader {
+    identity,
+    lease,
+    policy
+});
+json_struct!(Request {
+    header,
+    parameter,
+    binary
+});
+json_struct!(ResponseStatus { code });
+json_struct!(ResponseHeader { identity, status });
+json_struct!(Response { header, data, binary });
 
 /// What the cross-check needs of a top-level message.
 trait Message: Json + std::fmt::Debug {
     const KIND: &'static str;
     fn sample(&self) -> Vec<u8>;
     fn from_sample(bytes: &[u8]) -> Self;
-    fn crc(&self) -> u32;
 }
 
+/// `$max`: the payload size, or the largest one of a variable-size message.
 macro_rules! message {
-    ($name:ident) => {
+    ($name:ident, $max:expr) => {
         impl Message for $name {
             const KIND: &'static str = stringify!($name);
             fn sample(&self) -> Vec<u8> {
-                let mut out = vec![0; 4 + $name::CDR_SIZE];
-                assert_eq!(self.encode_sample(&mut out), Ok(out.len()));
+                let mut out = vec![0; 4 + $max];
+                let n = self.encode_sample(&mut out).expect("Rust encodes it");
+                out.truncate(n);
                 out
             }
             fn from_sample(bytes: &[u8]) -> Self {
                 $name::decode_sample(bytes).unwrap_or_else(|e| panic!("Rust cannot decode it: {e:?}"))
             }
-            fn crc(&self) -> u32 {
-                self.compute_crc()
-            }
         }
     };
 }
-message!(LowCmd);
-message!(LowState);
+message!(LowCmd, LowCmd::CDR_SIZE);
+message!(LowState, LowState::CDR_SIZE);
+message!(Request, Request::MAX_CDR_SIZE);
+message!(Response, Response::MAX_CDR_SIZE);
 
 /// `.venv/bin/python` with cyclonedds, or `None` (a failure under `CI_REQUIRE_PIN=1`).
 fn python() -> Option<PathBuf> {
@@ -245,7 +311,7 @@ fn difference(path: &str, a: &Value, b: &Value) -> Option<String> {
     }
 }
 
-/// (a) Rust → Python decode, (b) Python encode → same bytes → Rust decode, (c) the same CRC.
+/// (a) Rust → Python decode, (b) Python encode → same bytes → Rust decode.
 fn cross_check<M: Message>(python: &Path, messages: &[M]) {
     let jsons: Vec<Value> = messages.iter().map(Json::json).collect();
     let json_lines: Vec<String> = jsons.iter().map(Value::to_string).collect();
@@ -284,17 +350,23 @@ fn cross_check<M: Message>(python: &Path, messages: &[M]) {
             );
         }
     }
-
-    let crcs = peer(python, "crc", M::KIND, &json_lines);
-    for (i, (line, msg)) in crcs.iter().zip(messages).enumerate() {
-        assert_eq!(line, &format!("0x{:08x}", msg.crc()), "{} #{i}: CRC", M::KIND);
-    }
+    let sizes = rust_samples.iter().map(Vec::len);
     println!(
-        "{}: {} messages, {}-byte samples, identical bytes, fields and CRCs",
+        "{}: {} messages, samples of {} to {} bytes, identical bytes and fields",
         M::KIND,
         messages.len(),
-        rust_samples[0].len()
+        sizes.clone().min().unwrap_or(0),
+        sizes.max().unwrap_or(0)
     );
+}
+
+/// (c) Python computes the CRC Rust does.
+fn crc_check<M: Message>(python: &Path, messages: &[M], crc: impl Fn(&M) -> u32) {
+    let json_lines: Vec<String> = messages.iter().map(|m| m.json().to_string()).collect();
+    let crcs = peer(python, "crc", M::KIND, &json_lines);
+    for (i, (line, msg)) in crcs.iter().zip(messages).enumerate() {
+        assert_eq!(line, &format!("0x{:08x}", crc(msg)), "{} #{i}: CRC", M::KIND);
+    }
 }
 
 #[test]
@@ -306,6 +378,7 @@ fn low_cmd_matches_cyclonedds() {
     let mut messages = vec![LowCmd::sdk_default(), sdk];
     messages.extend((0..COUNT).map(|_| LowCmd::random(&mut rng)));
     cross_check(&python, &messages);
+    crc_check(&python, &messages, LowCmd::compute_crc);
     let crc = peer(
         &python,
         "crc",
@@ -326,5 +399,53 @@ fn low_state_matches_cyclonedds() {
     let mut rng = Rng(0x6F32_4C6F_7753_7461);
     let mut messages = vec![LowState::default()];
     messages.extend((0..COUNT).map(|_| LowState::random(&mut rng)));
+    cross_check(&python, &messages);
+    crc_check(&python, &messages, LowState::compute_crc);
+}
+
+/// Text and binary at capacity, 4-byte characters.
+fn full() -> (Text, Binary) {
+    let text = Text::try_from("🦀".repeat(TEXT_CAPACITY / 4).as_str()).unwrap();
+    (text, (0..=255).cycle().take(BINARY_CAPACITY).collect())
+}
+
+/// The motion switcher's own calls, empty and full envelopes, then random ones.
+#[test]
+fn request_matches_cyclonedds() {
+    let Some(python) = python() else { return };
+    let mut rng = Rng(0x5270_6352_6571_7565);
+    let mut messages: Vec<Request> = [motion_switcher::CHECK_MODE, motion_switcher::RELEASE_MODE]
+        .iter()
+        .map(|&api| Request::call(1_234_567_890_123, api, NO_PARAMETER).unwrap())
+        .collect();
+    let (parameter, binary) = full();
+    messages.push(Request::default());
+    messages.push(Request {
+        header: RequestHeader::random(&mut rng),
+        parameter,
+        binary,
+    });
+    messages.extend((0..4 * COUNT).map(|_| Request::random(&mut rng)));
+    cross_check(&python, &messages);
+}
+
+/// A CheckMode answer, an error, empty and full envelopes, then random ones.
+#[test]
+fn response_matches_cyclonedds() {
+    let Some(python) = python() else { return };
+    let mut rng = Rng(0x5270_6352_6573_706F);
+    let check = Request::call(-7, motion_switcher::CHECK_MODE, NO_PARAMETER).unwrap();
+    let mut messages = vec![
+        Response::answer(&check, STATUS_OK, r#"{"form":"0","name":"normal"}"#).unwrap(),
+        Response::answer(&check, STATUS_API_NOT_IMPLEMENTED, "").unwrap(),
+        Response::default(),
+    ];
+    let (data, binary) = full();
+    messages.push(Response {
+        header: ResponseHeader::random(&mut rng),
+        data,
+        binary,
+    });
+    messages.extend((0..4 * COUNT).map(|_| Response::random(&mut rng)));
     cross_check(&python, &messages);
 }

@@ -99,7 +99,8 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// A message field: a primitive, a fixed array, or a struct declared with [`wire_struct!`].
+/// A message field: a primitive, a fixed array, or a struct declared with [`wire_struct!`]. (Strings and
+/// sequences are variable-sized and live in [`super::rpc`], on top of these.)
 pub(crate) trait Field: Sized + Copy {
     /// Alignment in C: the size of the largest primitive inside.
     const ALIGN: usize;
@@ -126,7 +127,25 @@ macro_rules! primitive {
         }
     )*};
 }
-primitive!(u8, u16, u32, i16, i32, f32);
+primitive!(u8, u16, u32, i16, i32, i64, f32);
+
+/// `boolean`: one byte, 0 or 1. Any other value is [`WireError::Invalid`], as CycloneDDS's deserializer
+/// rejects it too (a C `bool` holding 2 is undefined behaviour).
+impl Field for bool {
+    const ALIGN: usize = 1;
+    const C_SIZE: usize = 1;
+    const ZERO: Self = false;
+    fn put(&self, w: &mut Writer<'_>) {
+        u8::from(*self).put(w);
+    }
+    fn get(r: &mut Reader<'_>) -> Result<Self, WireError> {
+        match u8::get(r)? {
+            0 => Ok(false),
+            1 => Ok(true),
+            _ => Err(WireError::Invalid),
+        }
+    }
+}
 
 /// Arrays, in C and in CDR alike, are their elements one after the other.
 impl<T: Field, const N: usize> Field for [T; N] {

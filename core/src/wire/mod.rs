@@ -1,6 +1,7 @@
 //! Wire messages as plain data: the Unitree Go2's low-level DDS messages ([`go2`]), their checksum
-//! ([`crc`]) and their XCDR1 encoding, so that any transport (a DDS stack on a host, a serial bridge to an
-//! MCU) can carry them without this crate doing I/O.
+//! ([`crc`]), Unitree's RPC envelope ([`rpc`], which the `motion_switcher` service speaks) and their XCDR1
+//! encoding, so that any transport (a DDS stack on a host, a serial bridge to an MCU) can carry them without
+//! this crate doing I/O.
 //!
 //! A DDS sample is a 4-byte encapsulation header followed by the payload. The messages' `encode`/`decode`
 //! handle the payload; `encode_sample`/`decode_sample` add and strip the header with [`write_header`] and
@@ -9,6 +10,7 @@
 pub mod crc;
 pub mod go2;
 mod layout;
+pub mod rpc;
 #[cfg(test)]
 mod tests;
 
@@ -21,6 +23,11 @@ pub enum WireError {
     Trailing,
     /// The encapsulation header is not XCDR1 little endian (`00 01`).
     Header,
+    /// A value the type does not allow: a boolean other than 0 or 1, a string without its terminating NUL,
+    /// with a NUL inside, or not UTF-8.
+    Invalid,
+    /// A string or sequence longer than this crate's fixed capacity for it.
+    Capacity,
 }
 
 /// The encapsulation header of an XCDR1 little-endian sample (representation `CDR_LE`, options 0).
