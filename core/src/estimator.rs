@@ -36,9 +36,10 @@
 //! stance foot), the height at the feet's and the horizontal position at zero; [`SrbEstimator::reset`]
 //! sets all of it instead.
 //!
-//! Neglected: the IMU's tangential acceleration `α × r_imu` (zero with the IMU at the base origin, the
-//! default), the foot sphere rolling (its centre moves by `ω_calf × radius` while the contact point sticks),
-//! slipping feet. The filter never panics: bad input is an [`EstimatorError`] and leaves the estimate
+//! With an [`EstimatorParams::rolling_radius`] `r` a stance foot's sphere rolls on the ground: its centre
+//! moves with `ω_calf × (0, 0, r)` while the contact point sticks, and the odometry adds that velocity (0 by
+//! default: a sphere held in place). Neglected: the IMU's tangential acceleration `α × r_imu` (zero with the
+//! IMU at the base origin, the default), slipping feet. The filter never panics: bad input is an [`EstimatorError`] and leaves the estimate
 //! unchanged.
 //!
 //! [`DerivedSrb::com_base`]: crate::robot::DerivedSrb::com_base
@@ -89,6 +90,11 @@ pub struct EstimatorParams {
     pub max_dt: f64,
     /// Largest accepted `| |q| − 1 |` of the IMU quaternion (it is used normalised).
     pub quaternion_tolerance: f64,
+    /// Effective rolling radius of a stance foot, m: its sphere's centre moves with `ω_calf × (0, 0, r)`
+    /// while the contact point sticks. 0 holds the centre in place; the geometric foot radius is pure
+    /// rolling; a soft or slipping foot rolls less (an odometry calibration, like a wheel's effective
+    /// radius). Walking feet roll: ignoring it under-reads the speed.
+    pub rolling_radius: f64,
 }
 
 impl Default for EstimatorParams {
@@ -100,6 +106,7 @@ impl Default for EstimatorParams {
             imu_position: [0.0; 3],
             max_dt: 0.1,
             quaternion_tolerance: 1e-2,
+            rolling_radius: 0.0,
         }
     }
 }
@@ -116,6 +123,8 @@ impl EstimatorParams {
             && self.quaternion_tolerance.is_finite()
             && self.quaternion_tolerance > 0.0
             && self.quaternion_tolerance < 0.5
+            && self.rolling_radius.is_finite()
+            && self.rolling_radius >= 0.0
     }
 }
 
@@ -291,6 +300,15 @@ impl SrbEstimator {
             let foot_velocity: V3<f64> =
                 core::array::from_fn(|i| jac[i].iter().zip(&v).map(|(a, b)| a * b).sum::<f64>());
             odo_sum = vec3::sub(odo_sum, foot_velocity);
+            if self.params.rolling_radius > 0.0 {
+                // Rolling without slipping on flat ground: the centre moves with ω_calf × (0, 0, r).
+                let omega_calf = (0..3).fold(omega, |w, j| {
+                    let k = leg.motor_index(j);
+                    vec3::add(w, vec3::scale(kin.axes()[k], m.dq[k]))
+                });
+                let up = [0.0, 0.0, self.params.rolling_radius];
+                odo_sum = vec3::add(odo_sum, vec3::cross(omega_calf, up));
+            }
             let rel_z = kin.foot(leg)[2] - self.p_base[2];
             height_sum += self.params.ground_height + self.foot_radius - rel_z;
             n += 1;

@@ -600,3 +600,73 @@ proptest! {
         }
     }
 }
+
+/// Rolling feet: joint rates chosen so that every stance sphere rolls without slipping while the base moves
+/// with a known velocity; the odometry with the foot's radius as its rolling radius gives that velocity
+/// exactly, the one of spheres held in place does not.
+#[test]
+fn rolling_feet_odometry_recovers_the_base_velocity() {
+    let desc = RobotDescription::go2();
+    let model = Model::new(&desc, G).unwrap();
+    let mut joints = [0.0; 12];
+    for leg in LEGS {
+        for j in 0..3 {
+            joints[leg.motor_index(j)] = desc.home.q[leg.index()][j] + 0.05 * (j as f64 - 1.0);
+        }
+    }
+    let theta = [0.03, -0.05, 0.4];
+    let p_base = [0.0, 0.0, 0.3];
+    let kin = model.kinematics(&config(p_base, theta, &joints)).unwrap();
+    let r = rotation(theta);
+    let gyro = [0.1, -0.6, 0.2];
+    let omega = mul(&r, gyro);
+    let v_base = [0.35, -0.1, 0.02];
+    let up = [0.0, 0.0, desc.foot_radius];
+    let mut dq = [0.0; 12];
+    for leg in LEGS {
+        // Σ_k (a_k × (p_c − p_k − r ẑ)) q̇_k = ω × r ẑ − v_b − ω × (p_c − p_b)
+        let c = kin.foot(leg);
+        let cols: [V3; 3] = core::array::from_fn(|j| {
+            let k = leg.motor_index(j);
+            let p = kin.links()[k].position;
+            cross(
+                kin.axes()[k],
+                [c[0] - p[0] - up[0], c[1] - p[1] - up[1], c[2] - p[2] - up[2]],
+            )
+        });
+        let m: M3 = core::array::from_fn(|row| core::array::from_fn(|col| cols[col][row]));
+        let arm = [c[0] - p_base[0], c[1] - p_base[1], c[2] - p_base[2]];
+        let rhs = add(
+            cross(omega, up),
+            add(v_base.map(|v| -v), cross(omega, arm).map(|v| -v)),
+        );
+        let x = solve3(&m, rhs);
+        for j in 0..3 {
+            dq[leg.motor_index(j)] = x[j];
+        }
+    }
+    let m = EstimatorMeasurement {
+        quaternion: quaternion_wxyz(theta),
+        gyro,
+        accel: mul_t(&r, [0.0, 0.0, G]),
+        q: joints,
+        dq,
+        stance: [true; 4],
+    };
+    let odometry = |rolling_radius: f64| {
+        let params = EstimatorParams {
+            rolling_radius,
+            ..EstimatorParams::default()
+        };
+        let mut est = SrbEstimator::new(&desc, G, params).unwrap();
+        est.update(DT, &m).unwrap();
+        let o = est.odometry().unwrap();
+        norm(&[o[0] - v_base[0], o[1] - v_base[1], o[2] - v_base[2]])
+    };
+    let (rolling, held) = (odometry(desc.foot_radius), odometry(0.0));
+    assert!(rolling < 1e-9, "rolling odometry off by {rolling} m/s");
+    assert!(
+        held > 0.005,
+        "a held sphere should misread a rolling one, off by only {held} m/s"
+    );
+}

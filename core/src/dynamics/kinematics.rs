@@ -117,6 +117,11 @@ impl<S: Scalar> Kinematics<S> {
         &self.base
     }
 
+    /// Every joint's axis in the world, by motor index.
+    pub fn axes(&self) -> &[V3<S>; NUM_JOINTS] {
+        &self.axes
+    }
+
     /// Every link frame in the world, by motor index (FR hip, thigh, calf, FL ..., RR ..., RL ...).
     pub fn links(&self) -> &[Placement<S>; NUM_JOINTS] {
         &self.links
