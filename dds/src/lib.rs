@@ -23,14 +23,17 @@ use rustdds::no_key::{
 };
 use rustdds::policy::{Durability, History, Reliability};
 use rustdds::{
-    DataReaderStatus, DataWriterStatus, DomainParticipant, DomainParticipantBuilder, QosPolicies,
-    QosPolicyBuilder, RepresentationIdentifier, StatusEvented, TopicKind,
+    DataReaderStatus, DataWriterStatus, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder,
+    RepresentationIdentifier, StatusEvented, TopicKind,
 };
 use tandem_core::wire::go2::{LowCmd, LowState};
 use tandem_core::wire::rpc::{motion_switcher, Request, Response, REQUEST_TYPE, RESPONSE_TYPE};
 use tandem_core::wire::WireError;
 
 pub mod rpc;
+
+/// The participant type of [`participant`], for the crates that hold one.
+pub use rustdds::DomainParticipant;
 
 /// Topic of the robot's state, robot → host.
 pub const LOWSTATE_TOPIC: &str = "rt/lowstate";

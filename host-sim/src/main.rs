@@ -125,6 +125,40 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Serve a scenario's MuJoCo simulation as two Go2s over DDS in real time (rt/lowstate at 500 Hz,
+    /// rt/lowcmd applied at 1 kHz), one loopback domain per robot, for the controller runtime to run
+    /// against. Writes bridge.jsonl and summary.json. Needs the `mujoco` feature.
+    Bridge {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// The simulator: `mujoco` (the only one).
+        #[arg(long, default_value = "mujoco")]
+        plant: String,
+        /// DDS domains of robot 1 and robot 2.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        domains: Vec<u16>,
+        /// Start both robots released from sport mode: their low-level commands apply from the start.
+        #[arg(long)]
+        released: bool,
+        /// Simulated seconds (default: the scenario's duration).
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
+        /// Output folder (default: out/bridge/<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Fault injection: one LowState with a wrong CRC at this simulated time (s).
+        #[arg(long, value_name = "T")]
+        corrupt_crc_at: Option<f64>,
+        /// Fault injection: one LowState with a NaN in motor 0's q (CRC over it) at this simulated time (s).
+        #[arg(long, value_name = "T")]
+        nan_at: Option<f64>,
+        /// The robot the faults go to.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+        fault_robot: u8,
+        /// No progress lines on stderr.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Redraw a run's plots from its log (steps.jsonl).
     Plot {
         /// Run folder holding steps.jsonl; the plots are written beside it.
@@ -283,6 +317,52 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             writeln!(out, "wrote {} files to {}", files.len(), dir.display())?;
             Ok(())
         }
+        #[cfg(feature = "mujoco")]
+        Command::Bridge {
+            scenario,
+            plant,
+            domains,
+            released,
+            duration,
+            out: dir,
+            corrupt_crc_at,
+            nan_at,
+            fault_robot,
+            quiet,
+        } => {
+            use std::sync::atomic::{AtomicBool, Ordering};
+            use std::sync::Arc;
+            use tandem_sim::mujoco::bridge::{Bridge, BridgeOptions};
+            anyhow::ensure!(plant == "mujoco", "--plant: the bridge runs `mujoco` only, got `{plant}`");
+            let domains: [u16; 2] = domains
+                .try_into()
+                .map_err(|d: Vec<u16>| anyhow::anyhow!("--domains: expected two domains A,B, got {d:?}"))?;
+            let sc = Scenario::read(&scenario)?;
+            let opts = BridgeOptions {
+                domains,
+                duration_s: duration,
+                out: dir.unwrap_or_else(|| Path::new("out").join("bridge").join(&sc.name)),
+                released,
+                corrupt_crc_at,
+                nan_at,
+                fault_robot: usize::from(fault_robot - 1),
+                quiet,
+            };
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = Arc::clone(&stop);
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+                .context("installing the SIGINT/SIGTERM handler")?;
+            let mut bridge = Bridge::new(&sc, &opts)?;
+            let summary = bridge.run(&stop)?;
+            writeln!(out, "{}", serde_json::to_string_pretty(&summary)?)?;
+            writeln!(out, "wrote bridge.jsonl and summary.json to {}", opts.out.display())?;
+            Ok(())
+        }
+        #[cfg(not(feature = "mujoco"))]
+        Command::Bridge { .. } => anyhow::bail!(
+            "bridge needs a build with the `mujoco` feature: cargo build --release -p tandem-sim --features mujoco \
+             (after `eval \"$(bash tools/setup-mujoco.sh)\"`)"
+        ),
         Command::Plot { dir } => {
             let (header, steps) = read_log(&dir.join("steps.jsonl"))?;
             for f in tandem_sim::plot::write_run_plots(&dir, &header, &steps)? {

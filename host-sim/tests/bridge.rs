@@ -1,0 +1,377 @@
+//! `tandem-sim bridge` from the outside, as a controller sees it: the binary is spawned on two unusual DDS
+//! domains over loopback, and this process opens a `ControllerLink` per domain, reads the robots'
+//! `LowState`s and sends `LowCmd`s. Checks use the programs' own clocks (ticks, simulated times in the
+//! bridge's log), never wall-clock deadlines: this machine freezes processes for up to ~150 ms.
+#![cfg(feature = "mujoco")]
+
+use std::net::Ipv4Addr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use tandem_core::robot::{RobotDescription, LEGS};
+use tandem_core::wire::go2::{LowCmd, LowState, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F};
+use tandem_dds::{participant, ControllerLink};
+use tandem_sim::mujoco::bridge::{BridgeSummary, EndedBy};
+
+/// Only a guard against a hung bridge, far beyond any run here.
+const HANG_GUARD: Duration = Duration::from_secs(120);
+
+/// The spawned bridge, killed if a test fails before it ends.
+struct Bridge(Option<Child>);
+
+impl Bridge {
+    fn spawn(args: &[&str]) -> Bridge {
+        let exp1 = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/exp1.toml");
+        let child = Command::new(env!("CARGO_BIN_EXE_tandem-sim"))
+            .arg("bridge")
+            .arg(exp1)
+            .args(args)
+            .arg("--quiet")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn tandem-sim bridge");
+        Bridge(Some(child))
+    }
+
+    fn running(&mut self) -> bool {
+        let child = self.0.as_mut().expect("bridge child");
+        child.try_wait().expect("wait for the bridge").is_none()
+    }
+
+    fn id(&self) -> u32 {
+        self.0.as_ref().expect("bridge child").id()
+    }
+
+    fn output(mut self) -> Output {
+        self.0
+            .take()
+            .expect("bridge child")
+            .wait_with_output()
+            .expect("bridge output")
+    }
+}
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A damper on the 12 motors: kp 0, kd 2, tau 0, `dq = 0` (the damping target; with `dq = VelStopF` the
+/// velocity term is off and kd does nothing, as on the robot).
+fn damping() -> LowCmd {
+    let mut cmd = LowCmd {
+        head: HEAD,
+        level_flag: LEVEL_LOW,
+        ..LowCmd::default()
+    };
+    for m in &mut cmd.motor_cmd {
+        (m.mode, m.q, m.dq, m.kp, m.kd, m.tau) = (MODE_SERVO, POS_STOP_F, 0.0, 0.0, 2.0, 0.0);
+    }
+    cmd.set_crc();
+    cmd
+}
+
+fn home() -> [f64; 12] {
+    let d = RobotDescription::go2();
+    let mut q = [0.0; 12];
+    for leg in LEGS {
+        for j in 0..3 {
+            q[leg.motor_index(j)] = d.home.q[leg.index()][j];
+        }
+    }
+    q
+}
+
+fn read_log(dir: &Path) -> (Vec<Value>, BridgeSummary) {
+    let text = std::fs::read_to_string(dir.join("bridge.jsonl")).expect("bridge.jsonl");
+    let lines = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect();
+    let summary = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary"))
+        .expect("summary.json as BridgeSummary");
+    (lines, summary)
+}
+
+fn events<'a>(lines: &'a [Value], kind: &'a str) -> impl Iterator<Item = &'a Value> + 'a {
+    lines.iter().filter(move |l| l["event"] == kind)
+}
+
+/// States arrive at 500 Hz of simulated time: ticks (ms) rising by 2, few lost.
+fn assert_rate(states: &[LowState], robot: usize) {
+    let ticks: Vec<u32> = states.iter().map(|s| s.tick).collect();
+    let mut diffs: Vec<u32> = ticks.windows(2).map(|w| w[1].wrapping_sub(w[0])).collect();
+    assert!(
+        diffs.iter().all(|&d| d > 0 && d % 2 == 0 && d < 1000),
+        "robot {robot}: ticks not rising by multiples of 2 ms: {diffs:?}"
+    );
+    diffs.sort_unstable();
+    assert_eq!(diffs[diffs.len() / 2], 2, "robot {robot}: median tick step");
+    let span = (ticks[ticks.len() - 1] - ticks[0]) / 2 + 1;
+    assert!(
+        states.len() as f64 >= 0.8 * span as f64,
+        "robot {robot}: {} states over {span} publications",
+        states.len()
+    );
+}
+
+#[test]
+fn released_robots_publish_states_and_sink_under_damping() {
+    let dir = tempfile::tempdir().unwrap();
+    let out: PathBuf = dir.path().join("bridge");
+    let parts = [61, 62].map(|d| participant(d, Ipv4Addr::LOCALHOST).unwrap());
+    let mut links = parts.each_ref().map(|p| ControllerLink::on(p).unwrap());
+    let mut bridge = Bridge::spawn(&[
+        "--released",
+        "--duration",
+        "3",
+        "--domains",
+        "61,62",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+
+    // Standing first (released robots stand until their first command); then every state is answered
+    // with a damping command, as a controller at 500 Hz would, until the bridge ends.
+    let cmd = damping();
+    let mut states: [Vec<LowState>; 2] = Default::default();
+    let mut sent = [0u64; 2];
+    let mut commanding = false;
+    let start = Instant::now();
+    loop {
+        let running = bridge.running();
+        for i in 0..2 {
+            while let Some(s) = links[i].try_take().unwrap() {
+                if commanding {
+                    links[i].write(cmd).unwrap();
+                    sent[i] += 1;
+                }
+                states[i].push(s);
+            }
+        }
+        commanding |= states.iter().all(|v| v.last().is_some_and(|s| s.tick >= 1000));
+        if !running {
+            break;
+        }
+        assert!(start.elapsed() < HANG_GUARD, "the bridge hangs");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let output = bridge.output();
+    assert!(
+        output.status.success(),
+        "bridge failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let (lines, summary) = read_log(&out);
+    assert_eq!(summary.ended_by, EndedBy::Duration);
+    assert!((summary.duration_s - 3.0).abs() < 1e-9);
+    assert_eq!(events(&lines, "release").count(), 2);
+
+    let home = home();
+    for i in 0..2 {
+        let robot = i + 1;
+        let st = &states[i];
+        assert!(!st.is_empty(), "robot {robot}: no LowState received");
+        assert!(st
+            .iter()
+            .all(|s| s.crc_ok() && s.head == HEAD && s.level_flag == LEVEL_LOW));
+        assert_rate(st, robot);
+        for s in st {
+            let q = s.imu_state.quaternion.map(f64::from);
+            let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+            assert!((norm - 1.0).abs() < 1e-5, "robot {robot}: quaternion norm {norm}");
+        }
+        let r = &summary.robots[i];
+        let first_cmd = r.first_command_t.expect("commands received");
+        let standing: Vec<&LowState> = st
+            .iter()
+            .filter(|s| f64::from(s.tick) < first_cmd * 1e3)
+            .collect();
+        assert!(
+            standing[0].tick < 1000,
+            "robot {robot}: first state only at tick {}",
+            standing[0].tick
+        );
+        // The sport-mode stand-in is a bare PD: it sags by about 0.1 rad.
+        for s in &standing {
+            for j in 0..12 {
+                let e = f64::from(s.motor_state[j].q) - home[j];
+                assert!(
+                    e.abs() < 0.25,
+                    "robot {robot} tick {}: motor {j} {e:+.3} rad off home",
+                    s.tick
+                );
+            }
+        }
+        let settled: Vec<&&LowState> = standing.iter().filter(|s| s.tick >= 500).collect();
+        assert!(
+            settled.len() > 100,
+            "robot {robot}: {} standing states",
+            settled.len()
+        );
+        let mean = |k: usize| {
+            settled
+                .iter()
+                .map(|s| f64::from(s.imu_state.accelerometer[k]))
+                .sum::<f64>()
+                / settled.len() as f64
+        };
+        assert!(
+            (mean(2) - 9.81).abs() < 0.2,
+            "robot {robot}: accelerometer z {}",
+            mean(2)
+        );
+        assert!(mean(0).abs() < 0.3 && mean(1).abs() < 0.3);
+
+        // Every command arrived as a valid damper, was applied, and the motors follow τ = −kd q̇.
+        let cmds: Vec<&Value> = events(&lines, "command")
+            .filter(|c| c["robot"] == robot)
+            .collect();
+        assert_eq!(cmds.len() as u64, r.commands_received);
+        assert!(cmds
+            .iter()
+            .all(|c| c["damping"] == true && c["crc_ok"] == true && c["applied"] == true));
+        assert!(
+            r.commands_received as f64 >= 0.8 * sent[i] as f64 && r.commands_received <= sent[i],
+            "robot {robot}: {} of {} commands received",
+            r.commands_received,
+            sent[i]
+        );
+        assert_eq!((r.commands_bad, r.commands_ignored), (0, 0));
+        let damped: Vec<&LowState> = st
+            .iter()
+            .filter(|s| f64::from(s.tick) >= first_cmd * 1e3 + 20.0)
+            .collect();
+        let close = damped
+            .iter()
+            .flat_map(|s| s.motor_state[..12].iter())
+            .filter(|m| (f64::from(m.tau_est) + 2.0 * f64::from(m.dq)).abs() < 0.3)
+            .count();
+        assert!(
+            close as f64 >= 0.9 * (12 * damped.len()) as f64,
+            "robot {robot}: {close} of {} motor states follow the damper",
+            12 * damped.len()
+        );
+
+        // The trunk sinks once damped (the stand-in hold would have kept it up).
+        let z_at_cmd = events(&lines, "state")
+            .find(|l| l["t"].as_f64().unwrap() >= first_cmd)
+            .map(|l| l["trunk_z"][i].as_f64().unwrap())
+            .unwrap();
+        assert!(
+            r.min_trunk_z_last_s_m < z_at_cmd - 0.05,
+            "robot {robot}: trunk {z_at_cmd:.3} m at the first command, {:.3} m in the last second",
+            r.min_trunk_z_last_s_m
+        );
+    }
+}
+
+#[test]
+fn faults_are_injected_once_and_sport_mode_ignores_commands() {
+    let dir = tempfile::tempdir().unwrap();
+    let out: PathBuf = dir.path().join("bridge");
+    let parts = [63, 64].map(|d| participant(d, Ipv4Addr::LOCALHOST).unwrap());
+    let mut links = parts.each_ref().map(|p| ControllerLink::on(p).unwrap());
+    // Long enough never to end by itself: SIGTERM ends it.
+    let mut bridge = Bridge::spawn(&[
+        "--duration",
+        "60",
+        "--domains",
+        "63,64",
+        "--corrupt-crc-at",
+        "1.0",
+        "--nan-at",
+        "1.5",
+        "--fault-robot",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+
+    // Robot 1 gets valid dampers (sport mode ignores them), robot 2 commands with a wrong CRC.
+    let good = damping();
+    let mut bad = damping();
+    bad.crc ^= 1;
+    let mut states: [Vec<LowState>; 2] = Default::default();
+    let mut terminated = false;
+    let start = Instant::now();
+    loop {
+        let running = bridge.running();
+        for i in 0..2 {
+            while let Some(s) = links[i].try_take().unwrap() {
+                links[i].write(if i == 0 { good } else { bad }).unwrap();
+                states[i].push(s);
+            }
+        }
+        if !running {
+            break;
+        }
+        if !terminated && states.iter().all(|v| v.last().is_some_and(|s| s.tick >= 2000)) {
+            let status = Command::new("kill")
+                .args(["-TERM", &bridge.id().to_string()])
+                .status()
+                .unwrap();
+            assert!(status.success());
+            terminated = true;
+        }
+        assert!(start.elapsed() < HANG_GUARD, "the bridge hangs");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(terminated);
+    let output = bridge.output();
+    assert!(
+        output.status.success(),
+        "bridge failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let (lines, summary) = read_log(&out);
+    assert_eq!(summary.ended_by, EndedBy::Signal);
+    assert!(summary.duration_s >= 2.0 && summary.duration_s < 60.0);
+
+    for i in 0..2 {
+        assert!(
+            states[i][0].tick < 1000,
+            "robot {}: first state only at tick {}: the faults happened before this reader matched",
+            i + 1,
+            states[i][0].tick
+        );
+        assert_rate(&states[i], i + 1);
+    }
+    assert!(states[0]
+        .iter()
+        .all(|s| s.crc_ok() && s.motor_state[0].q.is_finite()));
+    let bad_crc: Vec<u32> = states[1].iter().filter(|s| !s.crc_ok()).map(|s| s.tick).collect();
+    assert_eq!(bad_crc, [1000], "robot 2: ticks of the states with a bad CRC");
+    let nan: Vec<&LowState> = states[1].iter().filter(|s| s.motor_state[0].q.is_nan()).collect();
+    assert_eq!(nan.len(), 1, "robot 2: states with a NaN");
+    assert!(nan[0].crc_ok() && nan[0].tick == 1500);
+    let faults: Vec<(&str, u64)> = events(&lines, "fault")
+        .map(|f| (f["kind"].as_str().unwrap(), f["tick"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(faults, [("corrupt_crc", 1000), ("nan", 1500)]);
+    assert!(events(&lines, "fault").all(|f| f["robot"] == 2 && f["mono_ns"].as_u64().is_some()));
+
+    // Sport mode: valid commands counted as ignored, the robot held standing; bad ones counted as bad.
+    let [r1, r2] = [&summary.robots[0], &summary.robots[1]];
+    assert!(r1.commands_received > 0 && r1.commands_ignored == r1.commands_received);
+    assert_eq!((r1.commands_applied, r1.commands_bad), (0, 0));
+    assert!(r2.commands_received > 0 && r2.commands_bad == r2.commands_received);
+    assert!(events(&lines, "command")
+        .filter(|c| c["robot"] == 2)
+        .all(|c| c["crc_ok"] == false && c["applied"] == false));
+    for r in [r1, r2] {
+        assert!(r.released_t.is_none());
+        assert!(
+            r.min_trunk_z_m > 0.2,
+            "trunk down to {} m in sport mode",
+            r.min_trunk_z_m
+        );
+    }
+}
