@@ -19,8 +19,13 @@ export CI_REQUIRE_PIN=1
 
 # The MCU build of the core: no std, no alloc.
 cargo build -q -p tandem-core --target thumbv7em-none-eabihf
+
+# The full-order plant links libmujoco from the venv (MUJOCO_DYNAMIC_LINK_DIR, LD_LIBRARY_PATH). The
+# runtime's end-to-end tests (host-linux/tests/bridge_e2e.rs) drive `tandem-sim bridge`, built with the
+# feature, in release (the test profile's binary would be rebuilt without it by the workspace's tests).
+eval "$(bash tools/setup-mujoco.sh)"
+cargo build -q --release -p tandem-sim --features mujoco
+export TANDEM_SIM_BRIDGE="$PWD/target/release/tandem-sim"
 cargo test --workspace
 
-# The full-order plant: links libmujoco from the venv (MUJOCO_DYNAMIC_LINK_DIR, LD_LIBRARY_PATH).
-eval "$(bash tools/setup-mujoco.sh)"
-cargo test -p tandem-sim --features mujoco --test mujoco_scene --test mujoco_loop
+cargo test -p tandem-sim --features mujoco --test mujoco_scene --test mujoco_loop --test bridge

@@ -1,15 +1,19 @@
 //! `tandem-go2`: the Go2 low-level link on a Linux host.
 //!
+//! `tandem-go2 run CONFIG [--out DIR] [--duration S]` drives the team (see `runtime`).
+//!
 //! `tandem-go2 echo --domain N [--count K] [--timeout-s S]` reads K `LowState_` samples from `rt/lowstate`,
 //! prints each as one JSON line (with whether its CRC holds), answers each with a damping `LowCmd_` on
 //! `rt/lowcmd`, and exits 0; it exits 1 when the K states do not arrive within S seconds, 2 on bad usage.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand};
 use serde_json::json;
-use tandem_core::wire::go2::{LowCmd, LowState, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F, VEL_STOP_F};
+use tandem_core::safety::SafetyLimits;
+use tandem_core::wire::go2::LowState;
 
 #[derive(Parser)]
 #[command(
@@ -35,29 +39,18 @@ enum Command {
         #[arg(long, default_value_t = 20.0)]
         timeout_s: f64,
     },
-}
-
-/// kd of the damping command, N·m·s/rad.
-pub const DAMPING_KD: f32 = 2.0;
-
-/// The damping command: every motor in servo mode with the position and velocity terms off, kp 0, kd
-/// [`DAMPING_KD`], no torque; `head`, `level_flag` and `crc` set.
-pub fn damping_cmd() -> LowCmd {
-    let mut cmd = LowCmd {
-        head: HEAD,
-        level_flag: LEVEL_LOW,
-        ..LowCmd::default()
-    };
-    for m in &mut cmd.motor_cmd {
-        m.mode = MODE_SERVO;
-        m.q = POS_STOP_F;
-        m.dq = VEL_STOP_F;
-        m.kp = 0.0;
-        m.kd = DAMPING_KD;
-        m.tau = 0.0;
-    }
-    cmd.set_crc();
-    cmd
+    /// Run the team: release the sport modes, stand up, carry the payload to the scenario's goal under
+    /// the NMPC and the WBCs; Enter, `e` or Ctrl-C stops it (damping).
+    Run {
+        /// The configuration file (robots, mission scenario, safety, runtime).
+        config: PathBuf,
+        /// Telemetry directory (run.mcap, summary.json); default the configuration's `runtime.out`.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Stop (damping) after this many seconds; default: run until stopped.
+        #[arg(long)]
+        duration: Option<f64>,
+    },
 }
 
 /// One state as a JSON object (selected fields).
@@ -90,7 +83,7 @@ fn echo(domain: u16, count: usize, timeout: Duration) -> Result<(), String> {
         link.domain_id(),
         tandem_dds::LOWSTATE_TOPIC
     );
-    let cmd = damping_cmd();
+    let cmd = tandem_linux::command::damping_cmd(SafetyLimits::default().damping_kd);
     let (mut received, mut bad_crc) = (0usize, 0usize);
     while received < count {
         if Instant::now() >= deadline {
@@ -132,6 +125,29 @@ fn echo(domain: u16, count: usize, timeout: Duration) -> Result<(), String> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Run {
+            config,
+            out,
+            duration,
+        } => {
+            if duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
+                eprintln!("tandem-go2: --duration must be a positive number of seconds");
+                return ExitCode::from(2);
+            }
+            let result = tandem_linux::config::Config::load(&config).and_then(|loaded| {
+                let out = out.unwrap_or_else(|| loaded.config.runtime.out.clone());
+                let summary = tandem_linux::runtime::run(&loaded, &out, duration)?;
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+                Ok(())
+            });
+            match result {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("tandem-go2: error: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Command::Echo {
             domain,
             count,
@@ -148,25 +164,6 @@ fn main() -> ExitCode {
                     ExitCode::FAILURE
                 }
             }
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn damping_cmd_fields_and_crc() {
-        let c = damping_cmd();
-        assert!(c.crc_ok());
-        assert_eq!(c.head, HEAD);
-        assert_eq!(c.level_flag, LEVEL_LOW);
-        for m in &c.motor_cmd {
-            assert_eq!(
-                (m.mode, m.q, m.dq, m.kp, m.kd, m.tau),
-                (1, POS_STOP_F, VEL_STOP_F, 0.0, 2.0, 0.0)
-            );
         }
     }
 }

@@ -4,75 +4,17 @@
 //!
 //! Needs the project venv (tools/setup-venv.sh); without it the test skips, unless `CI_REQUIRE_PIN=1`.
 
-use std::io::Read;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::thread::JoinHandle;
+mod common;
+
+use common::{root, Proc};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use tandem_core::wire::go2::{LowCmd, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F, VEL_STOP_F};
+use tandem_core::wire::go2::{LowCmd, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F};
 
 const COUNT: usize = 10;
 const DEADLINE: Duration = Duration::from_secs(30);
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-/// A child with its stdout and stderr drained by threads (the peer's summary outgrows a pipe buffer).
-struct Proc {
-    name: &'static str,
-    child: Child,
-    out: Option<JoinHandle<String>>,
-    err: Option<JoinHandle<String>>,
-}
-
-fn drain(mut r: impl Read + Send + 'static) -> JoinHandle<String> {
-    std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = r.read_to_string(&mut s);
-        s
-    })
-}
-
-impl Proc {
-    fn spawn(name: &'static str, mut cmd: Command) -> Proc {
-        let mut child = cmd
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-        let out = Some(drain(child.stdout.take().unwrap()));
-        let err = Some(drain(child.stderr.take().unwrap()));
-        Proc {
-            name,
-            child,
-            out,
-            err,
-        }
-    }
-
-    fn output(&mut self) -> (String, String) {
-        (
-            self.out.take().unwrap().join().unwrap(),
-            self.err.take().unwrap().join().unwrap(),
-        )
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
 
 /// Waits for both children by the test's own clock; kills both and fails at the deadline or when one fails.
 fn wait_both(procs: &mut [Proc; 2], start: Instant) -> [(String, String); 2] {
@@ -208,7 +150,7 @@ fn echo_interoperates_with_cyclonedds_on_loopback() {
         ..LowCmd::default()
     };
     for m in &mut expected.motor_cmd {
-        (m.mode, m.q, m.dq, m.kp, m.kd, m.tau) = (MODE_SERVO, POS_STOP_F, VEL_STOP_F, 0.0, 2.0, 0.0);
+        (m.mode, m.q, m.dq, m.kp, m.kd, m.tau) = (MODE_SERVO, POS_STOP_F, 0.0, 0.0, 2.0, 0.0);
     }
     expected.set_crc();
     assert_eq!(summary["received"], COUNT);
@@ -224,7 +166,7 @@ fn echo_interoperates_with_cyclonedds_on_loopback() {
         for m in motors {
             assert_eq!(m["mode"], MODE_SERVO);
             assert_eq!(f(&m["q"]), f64::from(POS_STOP_F));
-            assert_eq!(f(&m["dq"]), f64::from(VEL_STOP_F));
+            assert_eq!(f(&m["dq"]), 0.0);
             assert_eq!((f(&m["kp"]), f(&m["kd"]), f(&m["tau"])), (0.0, 2.0, 0.0));
         }
     }

@@ -1,0 +1,129 @@
+//! The NMPC's loop (its own thread, 60 Hz): once both robots stand, every tick it takes their latest SRB
+//! estimates, reconstructs the payload's state from them (as the paper does), solves the NMPC warm-started
+//! from its last plan, and hands each robot's share of the plan to its loop through a triple buffer. A
+//! failed solve holds the last good GRFs and restarts cold. It also publishes the barrier values of the
+//! estimated bodies for the robots' monitors.
+
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tandem_core::barrier::{h_body, CbfParams};
+use tandem_core::follow::RobotPlan;
+use tandem_core::nmpc::{Nmpc, Options, Start, Status};
+use tandem_core::planner::Planner;
+use tandem_core::problem::ModelParams;
+use tandem_core::reconstruct::payload_state;
+use tandem_core::team::{grf_offset, state_offset, LEGS, NX, PAYLOAD, ROBOTS};
+
+use crate::clock::Ticker;
+use crate::robot_loop::{Estimate, Shared};
+use crate::telemetry::{EventKind, NmpcRecord, Record, Sink};
+
+pub struct NmpcLoop {
+    pub model: ModelParams,
+    pub planner: Planner,
+    pub options: Options,
+    /// `h` as the scenario defines safety (the NMPC's rows may carry a margin on top).
+    pub safety: CbfParams,
+    pub obstacles: Vec<[f64; 2]>,
+    pub shared: Arc<Shared>,
+    pub sink: Sink,
+    pub estimates: [triple_buffer::Output<Estimate>; ROBOTS],
+    pub plans: [triple_buffer::Input<Option<RobotPlan>>; ROBOTS],
+}
+
+impl NmpcLoop {
+    /// Waits for both robots to stand, then plans until the team stops; returns deadline misses and
+    /// stalls.
+    pub fn run(mut self) -> (u64, u64) {
+        while !self.shared.ready.iter().all(|r| r.load(Ordering::Relaxed)) {
+            if self.shared.stop.reason().is_some() || self.shared.exit.load(Ordering::Relaxed) {
+                return (0, 0);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let mut solver = Box::new(Nmpc::new(self.options));
+        let mut ticker = Ticker::new(Duration::from_secs_f64(self.model.team.ts));
+        let mut grf = [[[0.0; 3]; LEGS]; ROBOTS];
+        let mut cold = true;
+        self.sink.event(
+            None,
+            0.0,
+            EventKind::Phase {
+                phase: crate::telemetry::Phase::Follow,
+            },
+        );
+        while self.shared.stop.reason().is_none() && !self.shared.exit.load(Ordering::Relaxed) {
+            let wake = ticker.wait();
+            // The gait's tick: the plans' count, so that a late tick shifts the schedule, not skips it.
+            let tick = ticker.tick() - 1;
+            if wake.stalled {
+                self.sink.event(
+                    None,
+                    ticker.time(),
+                    EventKind::Stall {
+                        late_ms: wake.late_s * 1e3,
+                    },
+                );
+            }
+            let est: [Estimate; ROBOTS] = core::array::from_fn(|i| *self.estimates[i].read());
+            let mut x = [0.0; NX];
+            for (i, e) in est.iter().enumerate() {
+                x[state_offset(i)..state_offset(i) + 12].copy_from_slice(&e.x);
+            }
+            payload_state(&self.model.team, &mut x);
+            let problem = self.planner.problem(tick, &x);
+            let t0 = Instant::now();
+            let info = solver.solve(&problem, if cold { Start::Cold } else { Start::Shifted });
+            let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
+            let plan = solver.trajectory();
+            let failed = matches!(info.status, Status::NumericalFailure | Status::InvalidInput(_));
+            if !failed {
+                for (i, robot) in grf.iter_mut().enumerate() {
+                    for (l, f) in robot.iter_mut().enumerate() {
+                        f.copy_from_slice(&plan.u[0][grf_offset(i, l)..grf_offset(i, l) + 3]);
+                    }
+                }
+            }
+            cold = failed;
+            for i in 0..ROBOTS {
+                self.plans[i].write(Some(RobotPlan::from_nmpc(
+                    i,
+                    tick,
+                    est[i].t,
+                    &problem,
+                    &plan,
+                    &self.planner,
+                    &x,
+                    &grf[i],
+                )));
+            }
+            let min_h: [f64; 3] = core::array::from_fn(|b| {
+                self.obstacles
+                    .iter()
+                    .map(|o| h_body(&self.safety, &x, b, *o))
+                    .fold(f64::INFINITY, f64::min)
+            });
+            for i in 0..ROBOTS {
+                let h = min_h[i].min(min_h[PAYLOAD]);
+                let h = if h.is_finite() || h.is_nan() { h } else { f64::NAN };
+                self.shared.min_h[i].store(h.to_bits(), Ordering::Relaxed);
+            }
+            self.sink.send(Record::Nmpc(NmpcRecord {
+                tick,
+                t: ticker.time(),
+                mono_ns: tandem_dds::monotonic_ns(),
+                late_ms: wake.late_s * 1e3,
+                missed: wake.missed,
+                x,
+                plan_p1: core::array::from_fn(|b| core::array::from_fn(|c| plan.x[1][state_offset(b) + c])),
+                solve_ms,
+                iterations: info.iterations,
+                status: info.status.as_str(),
+                min_h,
+            }));
+        }
+        (ticker.misses, ticker.stalls)
+    }
+}

@@ -1,0 +1,419 @@
+//! One robot's control loop (its own thread, 500 Hz by default): every tick it takes the robot's states
+//! off `rt/lowstate`, checks them (CRC, NaN, joint limits, staleness in ticks, the NMPC's barrier values,
+//! the team's stop), updates the SRB estimate, runs the start sequence (stand-up by interpolation, then
+//! standing under the WBC) or follows the NMPC's latest plan through the WBC, and writes one `LowCmd_` —
+//! within the torque limits at the measured state — to `rt/lowcmd`. Any fault, its own or the team's,
+//! latches damping.
+//!
+//! Nothing on this path locks or allocates: plans come in and estimates go out through triple buffers,
+//! telemetry leaves through a bounded channel that drops rather than waits.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use tandem_core::dynamics::{Model, NQ, NV};
+use tandem_core::estimator::{EstimatorParams, SrbEstimator};
+use tandem_core::follow::{PlanFollower, RobotPlan};
+use tandem_core::robot::{RobotDescription, LEGS, NUM_JOINTS};
+use tandem_core::safety::{damping_command, Fault, Observation, RobotMonitor, SafetyLimits, StandUp};
+use tandem_core::vec3;
+use tandem_core::wbc::{JointCommand, Wbc, WbcTargets};
+use tandem_core::wire::go2::LowState;
+use tandem_dds::ControllerLink;
+
+use crate::clock::Ticker;
+use crate::command::{limited, low_cmd, measurement};
+use crate::stop::{Reason, Stop};
+use crate::telemetry::{EventKind, Phase, Record, Sink, WbcRecord};
+
+/// A robot's SRB estimate at its loop's time `t`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Estimate {
+    pub t: f64,
+    pub x: [f64; 12],
+    pub valid: bool,
+}
+
+/// What the threads share besides the triple buffers: all atomics.
+pub struct Shared {
+    pub stop: Stop,
+    /// Robot `i` has stood up and settled: the NMPC may start.
+    pub ready: [AtomicBool; 2],
+    /// The loops leave after the stop's grace period.
+    pub exit: AtomicBool,
+    /// Smallest barrier value (m, `f64` bits; NaN unknown) of robot `i` and the payload, from the NMPC.
+    pub min_h: [AtomicU64; 2],
+}
+
+impl Shared {
+    pub fn new(stop: Stop) -> Shared {
+        let nan = || AtomicU64::new(f64::NAN.to_bits());
+        Shared {
+            stop,
+            ready: [AtomicBool::new(false), AtomicBool::new(false)],
+            exit: AtomicBool::new(false),
+            min_h: [nan(), nan()],
+        }
+    }
+}
+
+/// The start sequence's settings.
+#[derive(Clone, Copy, Debug)]
+pub struct Sequence {
+    pub stand_up_s: f64,
+    pub stand_up_kp: f64,
+    pub stand_up_kd: f64,
+    pub settle_s: f64,
+    pub connect_timeout_s: f64,
+    /// Mass the robot carries while settling: itself and its share of the payload (kg).
+    pub settle_mass: f64,
+}
+
+pub struct RobotLoop {
+    pub index: usize,
+    pub link: ControllerLink,
+    pub desc: RobotDescription,
+    pub gravity: f64,
+    pub wbc: Box<Wbc>,
+    pub follower: PlanFollower,
+    pub limits: SafetyLimits,
+    /// A foot whose `foot_force` reads above this is on the ground (the sensor's units).
+    pub contact_force: f64,
+    /// The feet's effective rolling radius for leg odometry (m, [`EstimatorParams::rolling_radius`]).
+    pub rolling_radius: f64,
+    pub sequence: Sequence,
+    pub period: Duration,
+    /// The robot's SRB state where the mission starts (its odometry's origin).
+    pub start: [f64; 12],
+    pub shared: Arc<Shared>,
+    pub sink: Sink,
+    pub estimates: triple_buffer::Input<Estimate>,
+    pub plans: triple_buffer::Output<Option<RobotPlan>>,
+}
+
+/// The loop's changing state.
+struct Run {
+    phase: Phase,
+    since: f64,
+    last: Option<(LowState, u64)>,
+    estimated_at: u64,
+    stand: Option<StandUp>,
+    hold: Option<WbcTargets>,
+    commands: [JointCommand; NUM_JOINTS],
+    qp_iterations: usize,
+}
+
+impl RobotLoop {
+    /// Runs until the team's exit flag; returns the ticker's deadline misses and stalls.
+    pub fn run(mut self) -> anyhow::Result<(u64, u64)> {
+        let model = Model::new(&self.desc, self.gravity).map_err(|e| anyhow::anyhow!("dynamics: {e:?}"))?;
+        let params = EstimatorParams {
+            rolling_radius: self.rolling_radius,
+            ..EstimatorParams::default()
+        };
+        let mut estimator = SrbEstimator::new(&self.desc, self.gravity, params)
+            .map_err(|e| anyhow::anyhow!("estimator: {e:?}"))?;
+        let mut monitor = RobotMonitor::new(&self.desc, self.limits);
+        let torque_limit: [f64; NUM_JOINTS] = core::array::from_fn(|j| self.wbc.torque_limit(j));
+        let dt = self.period.as_secs_f64();
+        let mut ticker = Ticker::new(self.period);
+        let mut run = Run {
+            phase: Phase::Connecting,
+            since: 0.0,
+            last: None,
+            estimated_at: 0,
+            stand: None,
+            hold: None,
+            commands: damping_command(self.limits.damping_kd),
+            qp_iterations: 0,
+        };
+        let i = self.index;
+        while !self.shared.exit.load(Ordering::Relaxed) {
+            let wake = ticker.wait();
+            let (tick, t) = (ticker.tick(), ticker.time());
+            if wake.stalled {
+                self.sink.event(
+                    Some(i),
+                    t,
+                    EventKind::Stall {
+                        late_ms: wake.late_s * 1e3,
+                    },
+                );
+            }
+
+            // States: every one is checked, the newest is used.
+            let (mut taken, mut crc_ok) = (0usize, true);
+            let mut newest = None;
+            loop {
+                match self.link.try_take() {
+                    Ok(Some(s)) => {
+                        taken += 1;
+                        if s.crc_ok() {
+                            newest = Some(s);
+                        } else {
+                            crc_ok = false;
+                        }
+                    }
+                    Ok(None) => break,
+                    // A sample that does not decode is as bad as a wrong checksum.
+                    Err(_) => {
+                        crc_ok = false;
+                        break;
+                    }
+                }
+            }
+            let scheduled = match (run.phase, self.plans.read()) {
+                (Phase::Follow, Some(plan)) => plan.contact,
+                _ => [true; 4],
+            };
+            // Leg odometry trusts a foot only while the gait has it down and its force sensor agrees: a foot
+            // still (or already) in the air would read as the base moving against it.
+            let stance = |s: &LowState| {
+                core::array::from_fn(|l| scheduled[l] && f64::from(s.foot_force[l]) > self.contact_force)
+            };
+            let mut estimator_fault = None;
+            if let Some(s) = newest {
+                if run.last.is_none() {
+                    self.sink.event(Some(i), t, EventKind::FirstState);
+                    // The odometry starts where the mission says the robot stands; the IMU gives the
+                    // orientation from the first update on.
+                    if estimator.reset(&self.start).is_err() {
+                        estimator_fault = Some(Fault::NonFinite);
+                    }
+                    let q = joints(&s);
+                    let mut stand = StandUp::to_home(&self.desc, q, self.sequence.stand_up_s);
+                    stand.kp = self.sequence.stand_up_kp;
+                    stand.kd = self.sequence.stand_up_kd;
+                    run.stand = Some(stand);
+                    run.estimated_at = tick.saturating_sub(1);
+                    set_phase(&mut run, Phase::StandUp, t, &self.sink, i);
+                }
+                let step = sample_interval(run.last.map(|(prev, _)| prev.tick), s.tick)
+                    .unwrap_or((tick - run.estimated_at).max(1) as f64 * dt);
+                match estimator.update(step, &measurement(&s, stance(&s))) {
+                    Ok(x) => {
+                        self.estimates.write(Estimate { t, x, valid: true });
+                    }
+                    Err(_) => estimator_fault = Some(Fault::NonFinite),
+                }
+                run.estimated_at = tick;
+                run.last = Some((s, tick));
+            }
+
+            // Safety.
+            let before = monitor.fault();
+            match &run.last {
+                Some((s, at)) => {
+                    let (q, dq) = (joints(s), rates(s));
+                    let h = f64::from_bits(self.shared.min_h[i].load(Ordering::Relaxed));
+                    monitor.check(&Observation {
+                        now: t,
+                        last_state: *at as f64 * dt,
+                        crc_ok,
+                        q: &q,
+                        dq: &dq,
+                        min_h: (!h.is_nan()).then_some(h),
+                    });
+                }
+                None if t > self.sequence.connect_timeout_s => monitor.trip(Fault::Stale { age: t }),
+                None => {}
+            }
+            if !crc_ok {
+                monitor.trip(Fault::Crc);
+            }
+            if let Some(f) = estimator_fault {
+                monitor.trip(f);
+            }
+            if self.shared.stop.reason().is_some() {
+                monitor.trip(Fault::Stop);
+            }
+            if let (None, Some(fault)) = (before, monitor.fault()) {
+                self.sink
+                    .event(Some(i), t, EventKind::Fault { fault: fault.into() });
+                if fault != Fault::Stop {
+                    self.shared.stop.request(Reason::RobotFault);
+                }
+                set_phase(&mut run, Phase::Damping, t, &self.sink, i);
+            }
+
+            // Commands.
+            let Some((state, _)) = run.last else {
+                self.record(tick, t, &wake, &run, taken, &estimator, &[0.0; NUM_JOINTS]);
+                continue;
+            };
+            let (q, dq) = (joints(&state), rates(&state));
+            run.qp_iterations = 0;
+            run.commands = match run.phase {
+                Phase::Damping | Phase::Connecting => damping_command(self.limits.damping_kd),
+                Phase::StandUp => {
+                    let stand = run.stand.unwrap_or_else(|| StandUp::to_home(&self.desc, q, 0.0));
+                    if stand.done(t - run.since) {
+                        set_phase(&mut run, Phase::Settle, t, &self.sink, i);
+                    }
+                    stand.command(t - run.since)
+                }
+                Phase::Settle | Phase::Follow => {
+                    match self.whole_body(&mut run, &model, &estimator, &state, t) {
+                        Ok(c) => c,
+                        Err(()) => {
+                            monitor.trip(Fault::NonFinite);
+                            self.sink.event(
+                                Some(i),
+                                t,
+                                EventKind::Fault {
+                                    fault: Fault::NonFinite.into(),
+                                },
+                            );
+                            self.shared.stop.request(Reason::RobotFault);
+                            set_phase(&mut run, Phase::Damping, t, &self.sink, i);
+                            damping_command(self.limits.damping_kd)
+                        }
+                    }
+                }
+            };
+            let commands: [JointCommand; NUM_JOINTS] =
+                core::array::from_fn(|j| limited(&run.commands[j], q[j], dq[j], torque_limit[j]));
+            run.commands = commands;
+            // A failed write is a lost command, as a lost packet would be; the robot's own watchdog and
+            // the state's staleness cover a link that is gone.
+            let _ = self.link.write(low_cmd(&commands));
+            self.record(tick, t, &wake, &run, taken, &estimator, &q);
+        }
+        Ok((ticker.misses, ticker.stalls))
+    }
+
+    /// The WBC's commands while settling (holding the stand) or following the latest plan.
+    fn whole_body(
+        &mut self,
+        run: &mut Run,
+        model: &Model,
+        estimator: &SrbEstimator,
+        s: &LowState,
+        t: f64,
+    ) -> Result<[JointCommand; NUM_JOINTS], ()> {
+        let q = configuration(estimator, s);
+        let kin = model.kinematics(&q).map_err(|_| ())?;
+        let feet = LEGS.map(|l| kin.foot(l));
+        let v = velocity(&kin.base().rotation, estimator, s);
+        if run.phase == Phase::Settle {
+            if t - run.since >= self.sequence.settle_s {
+                self.shared.ready[self.index].store(true, Ordering::Relaxed);
+            }
+            if self.plans.read().is_some() {
+                set_phase(run, Phase::Follow, t, &self.sink, self.index);
+            }
+        }
+        let targets = match (run.phase, *self.plans.read()) {
+            (Phase::Follow, Some(plan)) => self.follower.targets(&plan, t, &feet),
+            _ => match run.hold {
+                Some(h) => h,
+                None => {
+                    let h = self
+                        .wbc
+                        .hold_targets(&q, [true; 4], self.sequence.settle_mass)
+                        .map_err(|_| ())?;
+                    run.hold = Some(h);
+                    h
+                }
+            },
+        };
+        let (commands, info) = self.wbc.step(&q, &v, &targets).map_err(|_| ())?;
+        run.qp_iterations = info.qp.iterations;
+        Ok(commands)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn record(
+        &self,
+        tick: u64,
+        t: f64,
+        wake: &crate::clock::Wake,
+        run: &Run,
+        taken: usize,
+        estimator: &SrbEstimator,
+        q: &[f64; NUM_JOINTS],
+    ) {
+        self.sink.send(Record::Wbc(WbcRecord {
+            robot: self.index,
+            tick,
+            t,
+            mono_ns: tandem_dds::monotonic_ns(),
+            late_ms: wake.late_s * 1e3,
+            missed: wake.missed,
+            phase: run.phase,
+            state_age_ticks: run.last.map_or(tick, |(_, at)| tick - at),
+            states: taken,
+            estimate: *estimator.state(),
+            q: *q,
+            tau_ff: run.commands.map(|c| c.tau_ff),
+            kp: run.commands.map(|c| c.kp),
+            kd: run.commands.map(|c| c.kd),
+            qp_iterations: run.qp_iterations,
+            damping: run.phase == Phase::Damping,
+        }));
+    }
+}
+
+fn set_phase(run: &mut Run, phase: Phase, t: f64, sink: &Sink, robot: usize) {
+    if run.phase != phase && run.phase != Phase::Damping {
+        run.phase = phase;
+        run.since = t;
+        sink.event(Some(robot), t, EventKind::Phase { phase });
+    }
+}
+
+/// The time between two states by the robot's own clock (`tick`, ms), when it is plausible (0 < Δ ≤
+/// 100 ms). The estimator integrates over the robot's sampling interval, not the runtime's: when the two
+/// drift apart — the runtime delayed, or a simulator frozen while the runtime runs on — the runtime's
+/// clock would count time in which the robot did not move.
+fn sample_interval(previous: Option<u32>, now: u32) -> Option<f64> {
+    let ms = now.wrapping_sub(previous?);
+    (1..=100).contains(&ms).then(|| f64::from(ms) * 1e-3)
+}
+
+fn joints(s: &LowState) -> [f64; NUM_JOINTS] {
+    core::array::from_fn(|j| f64::from(s.motor_state[j].q))
+}
+
+fn rates(s: &LowState) -> [f64; NUM_JOINTS] {
+    core::array::from_fn(|j| f64::from(s.motor_state[j].dq))
+}
+
+/// The dynamics module's configuration: the estimated base position, the IMU's orientation (as
+/// `x, y, z, w`), the encoders.
+fn configuration(estimator: &SrbEstimator, s: &LowState) -> [f64; NQ] {
+    let (p, _) = estimator.base();
+    let [w, x, y, z] = s.imu_state.quaternion.map(f64::from);
+    let n = (w * w + x * x + y * y + z * z).sqrt();
+    let mut q = [0.0; NQ];
+    q[..3].copy_from_slice(&p);
+    q[3..7].copy_from_slice(&[x / n, y / n, z / n, w / n]);
+    q[7..].copy_from_slice(&joints(s));
+    q
+}
+
+/// The dynamics module's velocity (base frame): the estimated base velocity rotated by `r` (base →
+/// world), the gyroscope, the encoders' rates.
+fn velocity(r: &vec3::M3<f64>, estimator: &SrbEstimator, s: &LowState) -> [f64; NV] {
+    let (_, v_world) = estimator.base();
+    let mut v = [0.0; NV];
+    v[..3].copy_from_slice(&vec3::mul_t(r, v_world));
+    v[3..6].copy_from_slice(&s.imu_state.gyroscope.map(f64::from));
+    v[6..].copy_from_slice(&rates(s));
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sample_interval;
+
+    #[test]
+    fn the_robots_clock_gives_the_sampling_interval() {
+        assert_eq!(sample_interval(Some(1000), 1002), Some(0.002));
+        assert_eq!(sample_interval(Some(u32::MAX), 1), Some(0.002));
+        assert_eq!(sample_interval(None, 1002), None);
+        assert_eq!(sample_interval(Some(1002), 1002), None);
+        assert_eq!(sample_interval(Some(1000), 1500), None);
+    }
+}

@@ -1,0 +1,314 @@
+//! Telemetry: the control loops hand plain `Copy` records to a bounded channel without blocking (a full
+//! channel drops the record and counts it), and a writer thread turns them into an MCAP file for Foxglove
+//! (`run.mcap`: `/tandem/wbc/robotN` every WBC tick, `/tandem/nmpc` every NMPC tick, `/tandem/event` for
+//! release, phases, stalls and faults, `/tandem/summary` at the end) and `summary.json`.
+//!
+//! Every record carries the loop's own time `t` (s, its tick clock) and `mono_ns`, the host's
+//! `CLOCK_MONOTONIC`, which lines up with the simulator bridge's log.
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::Arc;
+use tandem_core::safety::Fault;
+use tandem_core::team::NX;
+use tandem_sim::mcap::McapWriter;
+
+/// Where a robot's loop is in its start sequence.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Waiting for the first state.
+    Connecting,
+    /// Interpolating to the home pose.
+    StandUp,
+    /// Standing under the WBC, waiting for the NMPC.
+    Settle,
+    /// Following the NMPC's plans.
+    Follow,
+    /// Damping after a fault or stop.
+    Damping,
+}
+
+/// One WBC tick of one robot.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct WbcRecord {
+    pub robot: usize,
+    pub tick: u64,
+    pub t: f64,
+    pub mono_ns: u64,
+    pub late_ms: f64,
+    /// The tick started more than a period late.
+    pub missed: bool,
+    pub phase: Phase,
+    /// Ticks since the last state arrived.
+    pub state_age_ticks: u64,
+    /// States taken this tick.
+    pub states: usize,
+    /// The SRB estimate (p, θ, ṗ, ω).
+    pub estimate: [f64; 12],
+    /// Measured joint angles (motor index order).
+    pub q: [f64; 12],
+    /// Commanded feed-forward torques and gains.
+    pub tau_ff: [f64; 12],
+    pub kp: [f64; 12],
+    pub kd: [f64; 12],
+    /// WBC QP iterations (0 outside the WBC phases).
+    pub qp_iterations: usize,
+    pub damping: bool,
+}
+
+/// One NMPC tick.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct NmpcRecord {
+    pub tick: u64,
+    pub t: f64,
+    pub mono_ns: u64,
+    pub late_ms: f64,
+    /// The tick started more than a period late.
+    pub missed: bool,
+    #[serde(with = "serde_big_array")]
+    pub x: [f64; NX],
+    /// Planned CoM positions of the three bodies at stage 1.
+    pub plan_p1: [[f64; 3]; 3],
+    pub solve_ms: f64,
+    pub iterations: usize,
+    pub status: &'static str,
+    /// Smallest `h` (against `d_thr`) over the bodies' estimates and obstacles, per body.
+    pub min_h: [f64; 3],
+}
+
+/// What happened, once.
+#[derive(Clone, Copy, Debug, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum EventKind {
+    ReleaseMode { code: i32 },
+    FirstState,
+    Phase { phase: Phase },
+    Fault { fault: FaultInfo },
+    Stall { late_ms: f64 },
+    Stop { reason: &'static str },
+}
+
+/// [`Fault`] for the log.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct FaultInfo {
+    pub what: &'static str,
+    /// The age (s), joint angle (rad) or `h` (m) that tripped it.
+    pub value: f64,
+    pub joint: Option<usize>,
+}
+
+impl From<Fault> for FaultInfo {
+    fn from(f: Fault) -> Self {
+        let (what, value, joint) = match f {
+            Fault::Stale { age } => ("stale_state", age, None),
+            Fault::Crc => ("crc_mismatch", f64::NAN, None),
+            Fault::NonFinite => ("non_finite", f64::NAN, None),
+            Fault::JointLimit { joint, q } => ("joint_limit", q, Some(joint)),
+            Fault::Barrier { h } => ("barrier_breach", h, None),
+            Fault::Stop => ("stop", f64::NAN, None),
+        };
+        FaultInfo { what, value, joint }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Event {
+    /// The robot it is about, 1-based; none for the team.
+    pub robot: Option<usize>,
+    pub t: f64,
+    pub mono_ns: u64,
+    #[serde(flatten)]
+    pub kind: EventKind,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub enum Record {
+    Wbc(WbcRecord),
+    Nmpc(NmpcRecord),
+    Event(Event),
+}
+
+/// Big arrays for serde (serde derives up to 32 elements).
+mod serde_big_array {
+    use serde::Serializer;
+    pub fn serialize<S: Serializer, const N: usize>(a: &[f64; N], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(a.iter())
+    }
+}
+
+/// The loops' end of the channel.
+#[derive(Clone)]
+pub struct Sink {
+    tx: SyncSender<Record>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl Sink {
+    /// Hands `r` over without blocking; a full channel drops it (counted in the summary).
+    pub fn send(&self, r: Record) {
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = self.tx.try_send(r) {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    pub fn event(&self, robot: Option<usize>, t: f64, kind: EventKind) {
+        self.send(Record::Event(Event {
+            robot: robot.map(|i| i + 1),
+            t,
+            mono_ns: tandem_dds::monotonic_ns(),
+            kind,
+        }));
+    }
+}
+
+/// Per-robot totals of a run.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RobotSummary {
+    pub wbc_ticks: u64,
+    pub states: u64,
+    pub deadline_misses: u64,
+    pub stalls: u64,
+    pub longest_stall_ms: f64,
+    /// The first fault and when (the loop's time).
+    pub fault: Option<String>,
+    pub fault_t: Option<f64>,
+    pub damping_from_t: Option<f64>,
+    pub largest_tau_ff: f64,
+}
+
+/// `summary.json` of a run.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Summary {
+    pub robots: [RobotSummary; 2],
+    pub nmpc_ticks: u64,
+    pub nmpc_deadline_misses: u64,
+    pub nmpc_stalls: u64,
+    pub solve_ms_median: Option<f64>,
+    pub solve_ms_p99: Option<f64>,
+    pub solve_ms_max: Option<f64>,
+    pub status_counts: BTreeMap<&'static str, u64>,
+    pub min_h_estimated_m: Option<f64>,
+    pub stop: Option<&'static str>,
+    pub release_mode: Vec<i32>,
+    pub records_dropped: u64,
+}
+
+/// The writer's end: call [`Writer::run`] on its own thread.
+pub struct Writer {
+    rx: Receiver<Record>,
+    dropped: Arc<AtomicU64>,
+}
+
+/// A channel for `capacity` records.
+pub fn channel(capacity: usize) -> (Sink, Writer) {
+    let (tx, rx) = std::sync::mpsc::sync_channel(capacity);
+    let dropped = Arc::new(AtomicU64::new(0));
+    (
+        Sink {
+            tx,
+            dropped: dropped.clone(),
+        },
+        Writer { rx, dropped },
+    )
+}
+
+impl Writer {
+    /// Writes `dir/run.mcap` until every sink is gone, then `dir/summary.json`; returns the summary.
+    /// `header` goes on `/tandem/config` first.
+    pub fn run(self, dir: &Path, header: &serde_json::Value) -> Result<Summary> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let path = dir.join("run.mcap");
+        let file = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        let mut w = McapWriter::new(std::io::BufWriter::new(file))?;
+        let object = r#"{"type": "object"}"#;
+        let config = w.channel("/tandem/config", "tandem.RuntimeConfig", object)?;
+        let wbc = [
+            w.channel("/tandem/wbc/robot1", "tandem.WbcRecord", object)?,
+            w.channel("/tandem/wbc/robot2", "tandem.WbcRecord", object)?,
+        ];
+        let nmpc = w.channel("/tandem/nmpc", "tandem.NmpcRecord", object)?;
+        let event = w.channel("/tandem/event", "tandem.Event", object)?;
+        let summary_ch = w.channel("/tandem/summary", "tandem.RuntimeSummary", object)?;
+        let start = tandem_dds::monotonic_ns();
+        let at = |mono: u64| mono.saturating_sub(start);
+        w.message(config, 0, &serde_json::to_vec(header)?)?;
+
+        let mut s = Summary::default();
+        let mut solve = Vec::new();
+        let mut last_ns = 0;
+        for r in self.rx.iter() {
+            match r {
+                Record::Wbc(rec) => {
+                    let rs = &mut s.robots[rec.robot];
+                    rs.wbc_ticks += 1;
+                    rs.states += rec.states as u64;
+                    rs.deadline_misses += u64::from(rec.missed);
+                    rs.largest_tau_ff = rec.tau_ff.iter().fold(rs.largest_tau_ff, |m, t| m.max(t.abs()));
+                    if rec.damping && rs.damping_from_t.is_none() {
+                        rs.damping_from_t = Some(rec.t);
+                    }
+                    last_ns = at(rec.mono_ns);
+                    w.message(wbc[rec.robot], last_ns, &serde_json::to_vec(&rec)?)?;
+                }
+                Record::Nmpc(rec) => {
+                    s.nmpc_ticks += 1;
+                    s.nmpc_deadline_misses += u64::from(rec.missed);
+                    solve.push(rec.solve_ms);
+                    *s.status_counts.entry(rec.status).or_insert(0) += 1;
+                    let h = rec.min_h.iter().copied().fold(f64::INFINITY, f64::min);
+                    if h.is_finite() {
+                        s.min_h_estimated_m = Some(s.min_h_estimated_m.map_or(h, |m: f64| m.min(h)));
+                    }
+                    last_ns = at(rec.mono_ns);
+                    w.message(nmpc, last_ns, &serde_json::to_vec(&rec)?)?;
+                }
+                Record::Event(e) => {
+                    match e.kind {
+                        EventKind::Fault { fault } => {
+                            if let Some(i) = e.robot {
+                                let rs = &mut s.robots[i - 1];
+                                if rs.fault.is_none() {
+                                    rs.fault = Some(fault.what.to_string());
+                                    rs.fault_t = Some(e.t);
+                                }
+                            }
+                        }
+                        EventKind::Stall { late_ms } => match e.robot {
+                            Some(i) => {
+                                let rs = &mut s.robots[i - 1];
+                                rs.stalls += 1;
+                                rs.longest_stall_ms = rs.longest_stall_ms.max(late_ms);
+                            }
+                            None => s.nmpc_stalls += 1,
+                        },
+                        EventKind::Stop { reason } => {
+                            s.stop.get_or_insert(reason);
+                        }
+                        EventKind::ReleaseMode { code } => s.release_mode.push(code),
+                        EventKind::FirstState | EventKind::Phase { .. } => {}
+                    }
+                    last_ns = at(e.mono_ns);
+                    w.message(event, last_ns, &serde_json::to_vec(&e)?)?;
+                }
+            }
+        }
+        solve.sort_by(f64::total_cmp);
+        let pick =
+            |q: f64| (!solve.is_empty()).then(|| solve[((solve.len() - 1) as f64 * q).round() as usize]);
+        s.solve_ms_median = pick(0.5);
+        s.solve_ms_p99 = pick(0.99);
+        s.solve_ms_max = pick(1.0);
+        s.records_dropped = self.dropped.load(Ordering::Relaxed);
+        w.message(summary_ch, last_ns, &serde_json::to_vec(&s)?)?;
+        w.finish()?;
+        let summary = dir.join("summary.json");
+        std::fs::write(&summary, serde_json::to_string_pretty(&s)? + "\n")
+            .with_context(|| format!("writing {}", summary.display()))?;
+        Ok(s)
+    }
+}

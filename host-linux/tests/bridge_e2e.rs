@@ -1,0 +1,527 @@
+//! `tandem-go2 run` against `tandem-sim bridge --plant mujoco` over DDS on loopback: the runtime drives
+//! the simulated Go2s exactly as it would real ones (ReleaseMode RPC, rt/lowstate in, rt/lowcmd out, each
+//! robot on its own domain).
+//!
+//! - exp1 end to end: both robots up, the team advancing toward the goal, `min_h ≥ 0` (MuJoCo's truth).
+//! - Faults: a corrupted CRC, a NaN, the bridge killed, the keyboard e-stop and SIGINT each put both robots
+//!   into damping within 20 ms, and nothing panics.
+//!
+//! Latencies are asserted in the runtime's own clock (its WBC ticks, from its MCAP log), which a freeze of
+//! the shared machine does not stretch; the wall-clock latency seen on the wire (the bridge's log of the
+//! commands it received, or this test's own DDS reader when the bridge is dead) is asserted too unless a
+//! stall was reported in that window, in which case the stall is printed.
+//!
+//! Needs a `tandem-sim` built with `--features mujoco`, named by `TANDEM_SIM_BRIDGE` (tools/test-all.sh
+//! sets it); without it the tests skip, unless `CI_REQUIRE_PIN=1`. The runs share the machine's two cores
+//! with MuJoCo, so they run one at a time.
+
+mod common;
+
+use std::net::Ipv4Addr;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use common::{required, root, Proc};
+use serde_json::Value;
+
+/// One run at a time: each is three real-time processes on two cores.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// The deadline of the issue: fault to damping (s).
+const DAMPING_WITHIN_S: f64 = 0.020;
+
+fn bridge_bin() -> Option<PathBuf> {
+    required(
+        std::env::var_os("TANDEM_SIM_BRIDGE").map(PathBuf::from),
+        "TANDEM_SIM_BRIDGE (a tandem-sim built with --features mujoco)",
+    )
+}
+
+/// The stale-state threshold of the runs that do not test it (ms). This machine freezes the simulator's
+/// process for up to ~180 ms at a time (the bridge logs 2–4 stalls a second), independently of the
+/// runtime, and a frozen simulator is a silent robot: at the issue's 10 ms most runs of several seconds
+/// trip the stale-state fault (measured). The stale check is tested at 10 ms where it is the point: when
+/// the bridge is killed.
+const STALE_MS_UNTESTED: f64 = 400.0;
+
+/// A runtime configuration for the bridge's domains, in `dir`.
+fn config(dir: &Path, domains: [u16; 2], stale_ms: f64) -> PathBuf {
+    let scenario = root().join("host-sim/scenarios/exp1.toml");
+    let text = format!(
+        r#"scenario = "{}"
+[runtime]
+connect_timeout_s = 10.0
+[safety]
+stale_ms = {}
+[[robot]]
+name = "robot1"
+interface = "lo"
+domain = {}
+[[robot]]
+name = "robot2"
+interface = "lo"
+domain = {}
+"#,
+        scenario.display(),
+        stale_ms,
+        domains[0],
+        domains[1]
+    );
+    let path = dir.join("go2.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+struct Run {
+    bridge: Proc,
+    runtime: Proc,
+    dir: tempfile::TempDir,
+}
+
+/// Starts the bridge (with `bridge_args`) and then the runtime for `runtime_s` seconds.
+fn start(
+    bin: &Path,
+    domains: [u16; 2],
+    (bridge_s, runtime_s): (f64, f64),
+    stale_ms: f64,
+    bridge_args: &[&str],
+) -> Run {
+    let dir = tempfile::tempdir().unwrap();
+    let mut b = Command::new(bin);
+    b.arg("bridge")
+        .arg(root().join("host-sim/scenarios/exp1.toml"))
+        .args(["--plant", "mujoco", "--quiet"])
+        .args(["--domains", &format!("{},{}", domains[0], domains[1])])
+        .args(["--duration", &bridge_s.to_string()])
+        .arg("--out")
+        .arg(dir.path().join("bridge"))
+        .args(bridge_args);
+    let bridge = Proc::spawn("tandem-sim bridge", b);
+    let mut r = Command::new(env!("CARGO_BIN_EXE_tandem-go2"));
+    r.arg("run")
+        .arg(config(dir.path(), domains, stale_ms))
+        .args(["--duration", &runtime_s.to_string()])
+        .arg("--out")
+        .arg(dir.path().join("runtime"));
+    let runtime = Proc::spawn("tandem-go2 run", r);
+    Run { bridge, runtime, dir }
+}
+
+fn no_panic(name: &str, out: &str, err: &str) {
+    assert!(
+        !out.contains("panicked") && !err.contains("panicked"),
+        "{name} panicked\nstdout:\n{out}\nstderr:\n{err}"
+    );
+}
+
+/// Waits for the runtime, checks it exited cleanly, and returns its summary and MCAP log.
+fn finish_runtime(run: &mut Run, limit: Duration) -> (Value, Telemetry) {
+    let (status, out, err) = run.runtime.finish(limit);
+    no_panic("tandem-go2", &out, &err);
+    assert!(
+        status.success(),
+        "tandem-go2 failed ({status})\nstdout:\n{out}\nstderr:\n{err}"
+    );
+    let dir = run.dir.path().join("runtime");
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    (summary, Telemetry::read(&dir.join("run.mcap")))
+}
+
+/// Waits for the bridge and returns its summary and log lines.
+fn finish_bridge(run: &mut Run, limit: Duration) -> (Value, Vec<Value>) {
+    let (status, out, err) = run.bridge.finish(limit);
+    no_panic("tandem-sim bridge", &out, &err);
+    assert!(
+        status.success(),
+        "bridge failed ({status})\nstdout:\n{out}\nstderr:\n{err}"
+    );
+    let dir = run.dir.path().join("bridge");
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    (summary, bridge_log(&dir))
+}
+
+/// The bridge's log so far (empty before the bridge has made it).
+fn bridge_log(dir: &Path) -> Vec<Value> {
+    std::fs::read_to_string(dir.join("bridge.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// The runtime's MCAP log, read with the `mcap` crate (an independent reader of tandem's writer).
+struct Telemetry {
+    wbc: [Vec<Value>; 2],
+    events: Vec<Value>,
+}
+
+impl Telemetry {
+    fn read(path: &Path) -> Telemetry {
+        let bytes = std::fs::read(path).unwrap();
+        let mut t = Telemetry {
+            wbc: [Vec::new(), Vec::new()],
+            events: Vec::new(),
+        };
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            let v: Value = serde_json::from_slice(&m.data).unwrap();
+            match m.channel.topic.as_str() {
+                "/tandem/wbc/robot1" => t.wbc[0].push(v),
+                "/tandem/wbc/robot2" => t.wbc[1].push(v),
+                "/tandem/event" => t.events.push(v),
+                _ => {}
+            }
+        }
+        t
+    }
+
+    /// The first fault event (of any robot) and its robot, 0-based.
+    fn first_fault(&self) -> (usize, Value) {
+        let e = self
+            .events
+            .iter()
+            .find(|e| e["kind"] == "fault")
+            .unwrap_or_else(|| panic!("no fault in {:#?}", self.events));
+        (e["robot"].as_u64().unwrap() as usize - 1, e.clone())
+    }
+
+    /// Robot `i`'s first damping tick, and a check that it damps from there on.
+    fn damping_from(&self, i: usize) -> &Value {
+        let at = self.wbc[i]
+            .iter()
+            .position(|r| r["damping"] == true)
+            .unwrap_or_else(|| panic!("robot {} never damps", i + 1));
+        let later = &self.wbc[i][at..];
+        assert!(
+            later
+                .iter()
+                .all(|r| r["damping"] == true && r["kp"].as_array().unwrap().iter().all(|k| f(k) == 0.0)),
+            "robot {} left damping",
+            i + 1
+        );
+        &self.wbc[i][at]
+    }
+
+    fn stalls_between(&self, from_ns: f64, to_ns: f64) -> Vec<&Value> {
+        self.events
+            .iter()
+            .filter(|e| e["kind"] == "stall" && (from_ns..=to_ns + 0.2e9).contains(&f(&e["mono_ns"])))
+            .collect()
+    }
+}
+
+/// Both robots' damping began within 20 ms of the moment `anchor_ns`, each measured in its own loop's
+/// clock (from its first tick at or after `anchor_ns`); returns their first damping records.
+fn damped_within(tel: &Telemetry, anchor_ns: f64, what: &str) -> [Value; 2] {
+    [0, 1].map(|i| {
+        let anchor = tel.wbc[i]
+            .iter()
+            .find(|r| f(&r["mono_ns"]) >= anchor_ns)
+            .unwrap_or_else(|| panic!("{what}: robot {} has no tick after the fault", i + 1));
+        let d = tel.damping_from(i);
+        let latency = f(&d["t"]) - f(&anchor["t"]);
+        eprintln!(
+            "{what}: robot {} damping {:.1} ms after the fault (its loop's clock)",
+            i + 1,
+            latency * 1e3
+        );
+        assert!(
+            (-1e-9..=DAMPING_WITHIN_S).contains(&latency),
+            "{what}: robot {} damping {latency} s after the fault",
+            i + 1
+        );
+        d.clone()
+    })
+}
+
+/// The wire's latency from `fault_ns` to the first damping command per robot (`first_damping_ns`), asserted
+/// unless a stall was reported in between.
+fn wire_within(what: &str, fault_ns: f64, first_damping_ns: [f64; 2], stalls: &[&Value]) {
+    for (i, d) in first_damping_ns.iter().enumerate() {
+        let latency = (d - fault_ns) * 1e-9;
+        eprintln!(
+            "{what}: robot {} damping on the wire {:.1} ms after the fault",
+            i + 1,
+            latency * 1e3
+        );
+        if stalls.is_empty() {
+            assert!(
+                latency <= DAMPING_WITHIN_S,
+                "{what}: robot {} damping on the wire after {latency} s",
+                i + 1
+            );
+        } else {
+            eprintln!("{what}: not asserted on the wire: stalls reported in the window: {stalls:?}");
+        }
+    }
+}
+
+/// The bridge's first damping command of each robot at or after `from_ns`, and a check that every later
+/// command is damping too.
+fn bridge_damping(log: &[Value], from_ns: f64) -> [f64; 2] {
+    [1, 2].map(|robot| {
+        let cmds: Vec<&Value> = log
+            .iter()
+            .filter(|e| e["event"] == "command" && e["robot"] == robot && f(&e["mono_ns"]) >= from_ns)
+            .collect();
+        let at = cmds
+            .iter()
+            .position(|c| c["damping"] == true)
+            .unwrap_or_else(|| panic!("the bridge received no damping command of robot {robot}"));
+        assert!(
+            cmds[at..].iter().all(|c| c["damping"] == true),
+            "robot {robot} left damping"
+        );
+        f(&cmds[at]["mono_ns"])
+    })
+}
+
+#[test]
+fn exp1_end_to_end_against_the_mujoco_bridge() {
+    let Some(bin) = bridge_bin() else { return };
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut run = start(&bin, [81, 82], (17.0, 14.0), STALE_MS_UNTESTED, &[]);
+    let (summary, tel) = finish_runtime(&mut run, Duration::from_secs(60));
+    let (bridge, log) = finish_bridge(&mut run, Duration::from_secs(60));
+    eprintln!("runtime summary: {summary:#}\nbridge summary: {bridge:#}");
+
+    // The run went through its start sequence and ended by its duration, without a fault.
+    assert_eq!(summary["stop"], "end of run");
+    assert_eq!(summary["release_mode"], serde_json::json!([0, 0]));
+    for r in summary["robots"].as_array().unwrap() {
+        assert_eq!(r["fault"], "stop", "{r}");
+    }
+    let follow_ns = tel
+        .events
+        .iter()
+        .find(|e| e["kind"] == "phase" && e["phase"] == "follow" && e["robot"].is_null())
+        .map(|e| f(&e["mono_ns"]))
+        .expect("the NMPC never started");
+    let stop_ns = tel
+        .events
+        .iter()
+        .find(|e| e["kind"] == "stop")
+        .map(|e| f(&e["mono_ns"]))
+        .unwrap();
+    let following_s = (stop_ns - follow_ns) * 1e-9;
+    assert!(following_s >= 10.0, "the NMPC led for only {following_s} s");
+    assert!(summary["nmpc_ticks"].as_u64().unwrap() >= 500, "{summary}");
+
+    // MuJoCo's truth while the NMPC led: both robots up, the payload advancing, every body clear.
+    let states: Vec<&Value> = log
+        .iter()
+        .filter(|e| e["event"] == "state" && (follow_ns..stop_ns).contains(&f(&e["mono_ns"])))
+        .collect();
+    assert!(states.len() > 500, "{} state lines while following", states.len());
+    let lowest = states
+        .iter()
+        .flat_map(|s| s["trunk_z"].as_array().unwrap().iter().map(f))
+        .fold(f64::INFINITY, f64::min);
+    eprintln!("lowest trunk while following: {lowest:.3} m");
+    assert!(lowest >= 0.2, "a trunk sank to {lowest} m");
+    let progress = f(&bridge["progress_m"]);
+    assert!(
+        progress >= 1.5,
+        "the payload advanced only {progress} m toward the goal"
+    );
+    let min_h = f(&bridge["min_h_after_first_command_m"]);
+    assert!(min_h >= 0.0, "min_h {min_h} m");
+    assert_eq!(bridge["robots"][0]["commands_bad"], 0);
+    assert_eq!(bridge["robots"][1]["commands_bad"], 0);
+}
+
+/// A fault injected by the bridge into robot `robot`'s states at simulated time 6 s.
+fn injected(flag: &str, robot: &str, domains: [u16; 2], kind: &str) {
+    let Some(bin) = bridge_bin() else { return };
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut run = start(
+        &bin,
+        domains,
+        (10.0, 8.0),
+        STALE_MS_UNTESTED,
+        &[flag, "6", "--fault-robot", robot],
+    );
+    let (summary, tel) = finish_runtime(&mut run, Duration::from_secs(60));
+    let (_, log) = finish_bridge(&mut run, Duration::from_secs(60));
+    let (i, fault) = tel.first_fault();
+    assert_eq!(i + 1, robot.parse::<usize>().unwrap());
+    assert_eq!(fault["fault"]["what"], kind, "{fault}");
+    assert_eq!(summary["robots"][i]["fault"], kind);
+    assert_eq!(summary["robots"][1 - i]["fault"], "stop");
+    damped_within(&tel, f(&fault["mono_ns"]), kind);
+
+    let inject = log
+        .iter()
+        .find(|e| e["event"] == "fault")
+        .unwrap_or_else(|| panic!("the bridge logged no injection"));
+    let inject_ns = f(&inject["mono_ns"]);
+    let first = bridge_damping(&log, inject_ns);
+    let mut stalls = tel.stalls_between(inject_ns, first[0].max(first[1]));
+    stalls.extend(log.iter().filter(|e| {
+        e["event"] == "stall" && (inject_ns..=first[0].max(first[1]) + 0.2e9).contains(&f(&e["mono_ns"]))
+    }));
+    wire_within(kind, inject_ns, first, &stalls);
+}
+
+#[test]
+fn a_corrupted_crc_damps_the_team_within_20_ms() {
+    injected("--corrupt-crc-at", "1", [83, 84], "crc_mismatch");
+}
+
+#[test]
+fn a_nan_damps_the_team_within_20_ms() {
+    injected("--nan-at", "2", [85, 86], "non_finite");
+}
+
+/// Waits until the runtime's NMPC has led for a while (the bridge's simulated time past `t`).
+fn wait_until_sim(run: &Run, t: f64) {
+    let deadline = Instant::now() + Duration::from_secs(40);
+    loop {
+        let log = bridge_log(&run.dir.path().join("bridge"));
+        if log.iter().any(|e| e["event"] == "state" && f(&e["t"]) >= t) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "the bridge did not reach t = {t} s");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Runs until the bridge has received 100 commands of the runtime (0.2 s of its control: the stand-up),
+/// kills the bridge, and returns the kill's time and when this test's own DDS reader saw each robot's
+/// first damping command after it.
+fn kill_bridge(run: &mut Run, domains: [u16; 2]) -> (f64, [Option<f64>; 2]) {
+    // This test's own reader of the commands, the wire's witness once the bridge is gone.
+    let mut observers: Vec<_> = domains
+        .map(|d| {
+            let p = tandem_dds::participant(d, Ipv4Addr::LOCALHOST).unwrap();
+            let l = tandem_dds::RobotLink::on(&p).unwrap();
+            (p, l)
+        })
+        .into_iter()
+        .collect();
+    let deadline = Instant::now() + Duration::from_secs(40);
+    while bridge_log(&run.dir.path().join("bridge"))
+        .iter()
+        .filter(|e| e["event"] == "command" && e["applied"] == true)
+        .count()
+        < 100
+    {
+        assert!(Instant::now() < deadline, "the runtime never took control");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    for (_, l) in observers.iter_mut() {
+        while l.try_take().unwrap().is_some() {}
+    }
+    let kill_ns = tandem_dds::monotonic_ns() as f64;
+    run.bridge.child.kill().unwrap();
+    run.bridge.child.wait().unwrap();
+    let mut first = [None::<f64>; 2];
+    let watch = Instant::now();
+    while first.iter().any(Option::is_none) && watch.elapsed() < Duration::from_secs(2) {
+        for (i, (_, l)) in observers.iter_mut().enumerate() {
+            while let Some(cmd) = l.try_take().unwrap() {
+                let damping = cmd.motor_cmd[..12]
+                    .iter()
+                    .all(|m| m.kp == 0.0 && m.kd > 0.0 && m.tau == 0.0);
+                if damping && first[i].is_none() {
+                    first[i] = Some(tandem_dds::monotonic_ns() as f64);
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    (kill_ns, first)
+}
+
+/// At the issue's 10 ms stale threshold. On this machine the simulator's freezes trip that threshold within
+/// about a second of running (measured: three runs killed 1 s into the NMPC's lead all tripped it before
+/// the kill, at 0.4–2.4 s), so the kill comes early, 0.2 s into the runtime's control. A run in which the
+/// stale check tripped before the kill tests nothing about the kill: it is reported with the bridge's
+/// stall that caused it and run again, up to five times. A fault before the kill without such a stall
+/// fails the test.
+#[test]
+fn killing_the_bridge_damps_the_team_within_20_ms() {
+    let Some(bin) = bridge_bin() else { return };
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for attempt in 1..=5 {
+        let domains = [87, 88];
+        let mut run = start(&bin, domains, (30.0, 7.0), 10.0, &[]);
+        let (kill_ns, first) = kill_bridge(&mut run, domains);
+        let (summary, tel) = finish_runtime(&mut run, Duration::from_secs(30));
+        let (i, fault) = tel.first_fault();
+        if f(&fault["mono_ns"]) < kill_ns {
+            let log = bridge_log(&run.dir.path().join("bridge"));
+            let near: Vec<&Value> = log
+                .iter()
+                .filter(|e| e["event"] == "stall" && (f(&e["mono_ns"]) - f(&fault["mono_ns"])).abs() < 0.25e9)
+                .collect();
+            assert!(
+                !near.is_empty(),
+                "a fault before the kill without a stall of the bridge: {fault}"
+            );
+            eprintln!("attempt {attempt}: the stale check tripped before the kill ({fault}) on the bridge's {near:?}");
+            continue;
+        }
+        assert_eq!(fault["fault"]["what"], "stale_state", "{fault}");
+        // The other robot's states stopped too: it sees them stale itself, or the team's stop first.
+        let other = &summary["robots"][1 - i]["fault"];
+        assert!(other == "stale_state" || other == "stop", "{other}");
+        // In the runtime's clock: from the last state it received to damping.
+        let last_state = tel.wbc[i]
+            .iter()
+            .rev()
+            .find(|r| f(&r["t"]) < f(&fault["t"]) && r["states"].as_u64().unwrap() > 0)
+            .unwrap();
+        let stale_after = f(&fault["t"]) - f(&last_state["t"]);
+        assert!(
+            stale_after <= 0.0125,
+            "stale detected only {stale_after} s after the last state"
+        );
+        damped_within(&tel, f(&last_state["mono_ns"]), "bridge killed");
+        let first = first.map(|t| t.expect("the test's reader saw no damping command"));
+        let stalls = tel.stalls_between(kill_ns, first[0].max(first[1]));
+        wire_within("bridge killed", kill_ns, first, &stalls);
+        return;
+    }
+    panic!("five runs in a row tripped the stale check before the kill");
+}
+
+/// An operator's stop: `act` on the running runtime once the NMPC leads.
+fn operator_stop(domains: [u16; 2], what: &str, reason: &str, act: impl FnOnce(&mut Run)) {
+    let Some(bin) = bridge_bin() else { return };
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut run = start(&bin, domains, (30.0, 20.0), STALE_MS_UNTESTED, &[]);
+    wait_until_sim(&run, 4.0);
+    act(&mut run);
+    let (summary, tel) = finish_runtime(&mut run, Duration::from_secs(30));
+    assert_eq!(summary["stop"], reason, "{summary}");
+    // The stop reaches both loops within a tick; nothing else faulted first.
+    let (_, fault) = tel.first_fault();
+    assert_eq!(fault["fault"]["what"], "stop", "{fault}");
+    damped_within(&tel, f(&fault["mono_ns"]), what);
+    let _ = run.bridge.child.kill();
+}
+
+#[test]
+fn the_keyboard_e_stop_damps_the_team() {
+    operator_stop([89, 90], "e-stop", "keyboard e-stop", |run| {
+        run.runtime.type_line("e")
+    });
+}
+
+#[test]
+fn sigint_damps_the_team_and_exits_cleanly() {
+    operator_stop([91, 92], "SIGINT", "signal", |run| {
+        let pid = run.runtime.child.id() as i32;
+        // SAFETY: sending a signal to our own child.
+        assert_eq!(unsafe { libc::kill(pid, libc::SIGINT) }, 0);
+    });
+}
