@@ -7,9 +7,10 @@
 //! planner's foothold, arriving at its touchdown time.
 
 use crate::gait::swing;
+use crate::nmpc::Status;
 use crate::planner::Planner;
 use crate::problem::{Problem, Trajectory};
-use crate::team::{lambda_offset, state_offset, LEGS, NX};
+use crate::team::{grf_offset, lambda_offset, state_offset, LEGS, NX, ROBOTS};
 use crate::vec3::V3;
 use crate::wbc::WbcTargets;
 
@@ -78,6 +79,21 @@ impl RobotPlan {
             }),
         }
     }
+}
+
+/// The GRFs to apply after a solve of status `status`: the plan's first into `held` when the solve gave a
+/// plan; a failed one (numerical failure, invalid input) leaves no plan to trust, `held` keeps the last good
+/// GRFs, and the result says so (the next solve should start cold).
+pub fn hold_grfs(status: &Status, plan: &Trajectory, held: &mut [[V3<f64>; LEGS]; ROBOTS]) -> bool {
+    let failed = matches!(status, Status::NumericalFailure | Status::InvalidInput(_));
+    if !failed {
+        for (i, robot) in held.iter_mut().enumerate() {
+            for (l, f) in robot.iter_mut().enumerate() {
+                f.copy_from_slice(&plan.u[0][grf_offset(i, l)..grf_offset(i, l) + 3]);
+            }
+        }
+    }
+    failed
 }
 
 /// Where a foot lifted off and when.

@@ -9,12 +9,12 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use tandem_core::barrier::{h_body, CbfParams};
-use tandem_core::follow::RobotPlan;
-use tandem_core::nmpc::{Nmpc, Options, Start, Status};
+use tandem_core::follow::{hold_grfs, RobotPlan};
+use tandem_core::nmpc::{Nmpc, Options, Start};
 use tandem_core::planner::Planner;
 use tandem_core::problem::ModelParams;
 use tandem_core::reconstruct::payload_state;
-use tandem_core::team::{grf_offset, state_offset, LEGS, NX, PAYLOAD, ROBOTS};
+use tandem_core::team::{state_offset, LEGS, NX, PAYLOAD, ROBOTS};
 
 use crate::clock::Ticker;
 use crate::robot_loop::{Estimate, Shared};
@@ -78,15 +78,7 @@ impl NmpcLoop {
             let info = solver.solve(&problem, if cold { Start::Cold } else { Start::Shifted });
             let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
             let plan = solver.trajectory();
-            let failed = matches!(info.status, Status::NumericalFailure | Status::InvalidInput(_));
-            if !failed {
-                for (i, robot) in grf.iter_mut().enumerate() {
-                    for (l, f) in robot.iter_mut().enumerate() {
-                        f.copy_from_slice(&plan.u[0][grf_offset(i, l)..grf_offset(i, l) + 3]);
-                    }
-                }
-            }
-            cold = failed;
+            cold = hold_grfs(&info.status, &plan, &mut grf);
             for i in 0..ROBOTS {
                 self.plans[i].write(Some(RobotPlan::from_nmpc(
                     i,

@@ -14,12 +14,13 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tandem_core::barrier::{h_body, CbfParams};
+use tandem_core::follow::hold_grfs;
 use tandem_core::gait::{Footholds, Trot};
-use tandem_core::nmpc::{Nmpc, Options, Start, Status};
+use tandem_core::nmpc::{Nmpc, Options, Start};
 use tandem_core::planner::{nominal_feet, stand_height, team_pose, Line, Planner};
 use tandem_core::problem::{Problem, Trajectory};
 use tandem_core::reconstruct::payload_state;
-use tandem_core::team::{grf_offset, lambda_offset, state_offset, NX, PAYLOAD, ROBOTS};
+use tandem_core::team::{lambda_offset, state_offset, NX, PAYLOAD, ROBOTS};
 
 /// The NMPC's sample time (s): the paper's 60 Hz.
 pub const TS: f64 = 1.0 / 60.0;
@@ -238,16 +239,8 @@ pub fn run_on(
         let info = solver.solve(&problem, if cold { Start::Cold } else { Start::Shifted });
         let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
         let plan = solver.trajectory();
-        let failed = matches!(info.status, Status::NumericalFailure | Status::InvalidInput(_));
         // A failed solve leaves no plan to trust: hold the last GRFs and start the next solve afresh.
-        if !failed {
-            for (i, robot) in grf_cmd.iter_mut().enumerate() {
-                for (l, f) in robot.iter_mut().enumerate() {
-                    f.copy_from_slice(&plan.u[0][grf_offset(i, l)..grf_offset(i, l) + 3]);
-                }
-            }
-        }
-        cold = failed;
+        cold = hold_grfs(&info.status, &plan, &mut grf_cmd);
         let t = tick as f64 * TS;
         let ctx = TickContext {
             tick,
