@@ -68,6 +68,10 @@ pub struct Safety {
     pub joint_margin_rad: f64,
     pub breach_depth_m: f64,
     pub damping_kd: f64,
+    /// Added to the NMPC's barrier distance (m): the robots' positions come from leg odometry, which
+    /// drifts (up to 4–5 cm over exp1 in the bridge), so the plan keeps the estimated bodies clear by
+    /// that much more than the scenario's `d_thr + controller.margin_m`.
+    pub estimation_margin_m: f64,
 }
 
 impl Default for Safety {
@@ -78,6 +82,7 @@ impl Default for Safety {
             joint_margin_rad: d.joint_margin_rad,
             breach_depth_m: d.breach_depth_m,
             damping_kd: d.damping_kd,
+            estimation_margin_m: 0.08,
         }
     }
 }
@@ -232,6 +237,7 @@ impl Config {
         non_negative("safety.joint_margin_rad", s.joint_margin_rad)?;
         non_negative("safety.breach_depth_m", s.breach_depth_m)?;
         positive("safety.damping_kd", s.damping_kd)?;
+        non_negative("safety.estimation_margin_m", s.estimation_margin_m)?;
         if self.robot[0].domain == self.robot[1].domain && self.robot[0].interface == self.robot[1].interface
         {
             bail!(

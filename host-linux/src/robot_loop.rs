@@ -5,8 +5,9 @@
 //! within the torque limits at the measured state — to `rt/lowcmd`. Any fault, its own or the team's,
 //! latches damping.
 //!
-//! Nothing on this path locks or allocates: plans come in and estimates go out through triple buffers,
-//! telemetry leaves through a bounded channel that drops rather than waits.
+//! Nothing of ours on this path locks or allocates: plans come in and estimates go out through
+//! wait-free triple buffers, telemetry leaves through a bounded channel that drops rather than waits. The
+//! DDS stack underneath does allocate per sample (rustdds's serializer interface hands it a `Bytes`).
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;

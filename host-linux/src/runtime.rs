@@ -38,7 +38,9 @@ const WBC_FZ_MAX: f64 = 400.0;
 pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary> {
     let (config, scenario) = (&loaded.config, &loaded.scenario);
     let (desc, srb) = robot(scenario)?;
-    let model = scenario.controller_model(srb.params, TS)?;
+    let mut model = scenario.controller_model(srb.params, TS)?;
+    // The NMPC's barrier rows keep the estimated bodies clear by the estimate's error on top.
+    model.cbf.d_thr += config.safety.estimation_margin_m;
     let x_start = start_pose(scenario, &model.team, stand_height(&desc, &srb));
     let stop = Stop::default();
     stop.install()
