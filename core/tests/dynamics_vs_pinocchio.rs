@@ -368,24 +368,9 @@ fn dynamics_match_pinocchio() {
 /// makes a missing venv a failure.
 #[test]
 fn reference_script_reproduces_the_data() {
-    let python = repo().join(".venv/bin/python");
-    let has_pin = Command::new(&python)
-        .args(["-c", "import pinocchio"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !has_pin {
-        let why = format!(
-            "{} with pinocchio not found (bash tools/setup-venv.sh)",
-            python.display()
-        );
-        assert!(
-            std::env::var("CI_REQUIRE_PIN").as_deref() != Ok("1"),
-            "CI_REQUIRE_PIN=1: {why}"
-        );
-        println!("skipping the reproducibility check: {why}");
+    let Some(python) = tandem_testkit::venv_python("pinocchio") else {
         return;
-    }
+    };
     let out = std::env::temp_dir().join(format!("tandem-pinocchio-reference-{}.json", std::process::id()));
     let run = Command::new(&python)
         .arg(repo().join("tools/pinocchio_reference.py"))

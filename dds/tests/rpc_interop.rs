@@ -5,18 +5,17 @@
 //! The Python peers need the project venv (tools/setup-venv.sh); without it those tests skip, unless
 //! `CI_REQUIRE_PIN=1`. Domains 71, 72 and 73 are these tests' own, as other tests run in parallel.
 
-use std::io::Read;
 use std::net::Ipv4Addr;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::Path;
+use std::process::{Command, ExitStatus};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 use tandem_core::wire::rpc::{motion_switcher, Response, STATUS_API_NOT_IMPLEMENTED, STATUS_OK};
 use tandem_dds::participant;
 use tandem_dds::rpc::{Mode, MotionSwitcherClient, MotionSwitcherServer, Served};
+use tandem_testkit::{cyclone_loopback, root, venv_python, Proc};
 
 /// What one call may take, discovery included.
 const CALL_TIMEOUT: Duration = Duration::from_secs(10);
@@ -25,100 +24,31 @@ const DEADLINE: Duration = Duration::from_secs(40);
 /// An api id the motion switcher does not have.
 const UNKNOWN_API: i64 = 1999;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("workspace root")
-        .to_path_buf()
-}
-
-/// `.venv/bin/python` with cyclonedds, or `None` (a failure under `CI_REQUIRE_PIN=1`).
-fn python() -> Option<PathBuf> {
-    let python = root().join(".venv/bin/python");
-    let ok = Command::new(&python)
-        .args(["-c", "import cyclonedds.domain"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if ok {
-        return Some(python);
-    }
-    let why = format!(
-        "{} with cyclonedds not found (bash tools/setup-venv.sh)",
-        python.display()
-    );
-    assert!(
-        std::env::var("CI_REQUIRE_PIN").as_deref() != Ok("1"),
-        "CI_REQUIRE_PIN=1: {why}"
-    );
-    eprintln!("skipping: {why}");
-    None
-}
-
-/// tools/motion_switcher_peer.py, pinned to loopback, its output drained by threads as it runs.
-struct Peer {
-    child: Child,
-    out: Option<JoinHandle<String>>,
-    err: Option<JoinHandle<String>>,
-}
-
-fn drain(mut r: impl Read + Send + 'static) -> JoinHandle<String> {
-    std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = r.read_to_string(&mut s);
-        s
-    })
-}
+/// tools/motion_switcher_peer.py, pinned to loopback.
+struct Peer(Proc);
 
 impl Peer {
     fn spawn(python: &Path, args: &[String]) -> Peer {
-        let root = root();
-        let config = format!("file://{}", root.join("tools/cyclonedds-lo.xml").display());
-        let mut child = Command::new(python)
-            .arg(root.join("tools/motion_switcher_peer.py"))
+        let mut cmd = Command::new(python);
+        cmd.arg(root().join("tools/motion_switcher_peer.py"))
             .args(args)
-            .env("CYCLONEDDS_URI", config)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start motion_switcher_peer.py");
-        let out = Some(drain(child.stdout.take().expect("stdout")));
-        let err = Some(drain(child.stderr.take().expect("stderr")));
-        Peer { child, out, err }
+            .env("CYCLONEDDS_URI", cyclone_loopback());
+        Peer(Proc::spawn("motion_switcher_peer.py", cmd))
     }
 
     fn exited(&mut self) -> Option<ExitStatus> {
-        self.child.try_wait().expect("peer status")
+        self.0.exited()
     }
 
     /// Waits for the peer to exit by `deadline`; its JSON summary, or a failure with all it printed.
     fn summary(mut self, deadline: Instant) -> Value {
-        let status = loop {
-            if let Some(status) = self.exited() {
-                break status;
-            }
-            if Instant::now() > deadline {
-                let _ = self.child.kill();
-                break self.child.wait().expect("peer status");
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        };
-        let out = self.out.take().expect("stdout").join().expect("stdout thread");
-        let err = self.err.take().expect("stderr").join().expect("stderr thread");
+        let limit = deadline.saturating_duration_since(Instant::now());
+        let (status, out, err) = self.0.finish(limit);
         assert!(
             status.success(),
             "motion_switcher_peer.py failed ({status})\nstdout:\n{out}\nstderr:\n{err}"
         );
         serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("peer summary {out:?}: {e}"))
-    }
-}
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
     }
 }
 
@@ -155,7 +85,9 @@ fn identity(response: &Response) -> Value {
 
 #[test]
 fn client_calls_a_cyclonedds_server() {
-    let Some(python) = python() else { return };
+    let Some(python) = venv_python("cyclonedds.domain") else {
+        return;
+    };
     let deadline = Instant::now() + DEADLINE;
     let args = ["server", "--domain", "71", "--count", "3", "--timeout-s", "30"];
     let peer = Peer::spawn(&python, &args.map(String::from));
@@ -193,7 +125,9 @@ fn client_calls_a_cyclonedds_server() {
 
 #[test]
 fn server_answers_a_cyclonedds_client() {
-    let Some(python) = python() else { return };
+    let Some(python) = venv_python("cyclonedds.domain") else {
+        return;
+    };
     let deadline = Instant::now() + DEADLINE;
     let participant = participant(72, Ipv4Addr::LOCALHOST).expect("participant");
     let mut server = MotionSwitcherServer::on(&participant).expect("server");

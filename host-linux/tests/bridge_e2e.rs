@@ -15,16 +15,14 @@
 //! sets it); without it the tests skip, unless `CI_REQUIRE_PIN=1`. The runs share the machine's two cores
 //! with MuJoCo, so they run one at a time.
 
-mod common;
-
 use std::net::Ipv4Addr;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use common::{required, root, Proc};
 use serde_json::Value;
+use tandem_testkit::{file_from_env, root, Proc};
 
 /// One run at a time: each is three real-time processes on two cores.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -33,10 +31,7 @@ static SERIAL: Mutex<()> = Mutex::new(());
 const DAMPING_WITHIN_S: f64 = 0.020;
 
 fn bridge_bin() -> Option<PathBuf> {
-    required(
-        std::env::var_os("TANDEM_SIM_BRIDGE").map(PathBuf::from),
-        "TANDEM_SIM_BRIDGE (a tandem-sim built with --features mujoco)",
-    )
+    file_from_env("TANDEM_SIM_BRIDGE", "a tandem-sim built with --features mujoco")
 }
 
 /// The stale-state threshold of the runs that do not test it (ms). This machine freezes the simulator's

@@ -4,11 +4,9 @@
 //!
 //! Needs the project venv (tools/setup-venv.sh); without it the test skips, unless `CI_REQUIRE_PIN=1`.
 
-mod common;
-
-use common::{root, Proc};
 use std::process::Command;
 use std::time::{Duration, Instant};
+use tandem_testkit::{cyclone_loopback, venv_python, Proc};
 
 use serde_json::Value;
 use tandem_core::wire::go2::{LowCmd, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F};
@@ -68,20 +66,11 @@ fn floats(v: &Value) -> Vec<f64> {
 
 #[test]
 fn echo_interoperates_with_cyclonedds_on_loopback() {
-    let root = root();
-    let python = root.join(".venv/bin/python");
-    if !python.exists() {
-        if std::env::var("CI_REQUIRE_PIN").as_deref() == Ok("1") {
-            panic!(
-                "{} missing (tools/setup-venv.sh) and CI_REQUIRE_PIN=1",
-                python.display()
-            );
-        }
-        eprintln!("skipping: {} missing; run tools/setup-venv.sh", python.display());
+    let Some(python) = venv_python("cyclonedds.domain") else {
         return;
-    }
-    let domain = 40 + std::process::id() % 100;
-    let config = format!("file://{}", root.join("tools/cyclonedds-lo.xml").display());
+    };
+    // This test's own domain: the workspace's DDS tests each keep to theirs (60s, 70s, 80s–90s).
+    let domain = 69;
     let start = Instant::now();
 
     let mut echo = Command::new(env!("CARGO_BIN_EXE_tandem-go2"));
@@ -95,10 +84,10 @@ fn echo_interoperates_with_cyclonedds_on_loopback() {
         "25",
     ]);
     let mut peer = Command::new(&python);
-    peer.arg(root.join("tools/go2_dds_peer.py"))
+    peer.arg(tandem_testkit::root().join("tools/go2_dds_peer.py"))
         .args(["--domain", &domain.to_string(), "--count", &COUNT.to_string()])
         .args(["--seed", "7", "--timeout-s", "25"])
-        .env("CYCLONEDDS_URI", &config);
+        .env("CYCLONEDDS_URI", cyclone_loopback());
     let mut procs = [
         Proc::spawn("tandem-go2 echo", echo),
         Proc::spawn("go2_dds_peer.py", peer),

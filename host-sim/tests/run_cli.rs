@@ -92,19 +92,9 @@ fn main_job_runs_exp1_and_leaves_plots_and_summary() {
 /// one message per tick at its simulated time, the records decoding to what the summary says. CI has the
 /// venv (`CI_REQUIRE_PIN=1`); elsewhere a missing venv skips this part with a note.
 fn check_mcap(path: &Path, ticks: u64) {
-    let python = root().join(".venv/bin/python");
-    if !python.exists() {
-        assert!(
-            std::env::var("CI_REQUIRE_PIN").is_err(),
-            "CI needs the venv ({})",
-            python.display()
-        );
-        println!(
-            "note: no {}: the MCAP check is skipped (run tools/setup-venv.sh)",
-            python.display()
-        );
+    let Some(python) = tandem_testkit::venv_python("mcap") else {
         return;
-    }
+    };
     let out = Command::new(&python)
         .arg(root().join("tools/mcap_check.py"))
         .arg(path)

@@ -217,29 +217,7 @@ message!(Response, Response::MAX_CDR_SIZE);
 
 /// `.venv/bin/python` with cyclonedds, or `None` (a failure under `CI_REQUIRE_PIN=1`).
 fn python() -> Option<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("workspace root")
-        .to_path_buf();
-    let python = root.join(".venv/bin/python");
-    let ok = Command::new(&python)
-        .args(["-c", "import cyclonedds.idl"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if ok {
-        return Some(python);
-    }
-    let why = format!(
-        "{} with cyclonedds not found (bash tools/setup-venv.sh)",
-        python.display()
-    );
-    assert!(
-        std::env::var("CI_REQUIRE_PIN").as_deref() != Ok("1"),
-        "CI_REQUIRE_PIN=1: {why}"
-    );
-    println!("skipping the CycloneDDS cross-check: {why}");
-    None
+    tandem_testkit::venv_python("cyclonedds.idl")
 }
 
 /// Runs `go2_idl_peer.py COMMAND KIND` on one input line per message; returns its output lines.
