@@ -109,7 +109,9 @@ impl NmpcLoop {
                 late_ms: wake.late_s * 1e3,
                 missed: wake.missed,
                 x,
-                plan_p1: core::array::from_fn(|b| core::array::from_fn(|c| plan.x[1][state_offset(b) + c])),
+                plan_p: plan
+                    .x
+                    .map(|xk| core::array::from_fn(|b| core::array::from_fn(|c| xk[state_offset(b) + c]))),
                 solve_ms,
                 iterations: info.iterations,
                 status: info.status.as_str(),

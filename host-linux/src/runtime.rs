@@ -46,7 +46,8 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
     stop.install()
         .context("installing the SIGINT and keyboard stops")?;
     let shared = Arc::new(Shared::new(stop.clone()));
-    let (sink, writer) = telemetry::channel(1 << 16);
+    // About four seconds of records (1060 a second), 4 MB.
+    let (sink, writer) = telemetry::channel(4096);
 
     let header = json!({
         "scenario": scenario,

@@ -13,6 +13,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
+use tandem_core::problem::HORIZON;
 use tandem_core::safety::Fault;
 use tandem_core::team::NX;
 use tandem_sim::mcap::McapWriter;
@@ -72,8 +73,8 @@ pub struct NmpcRecord {
     pub missed: bool,
     #[serde(with = "serde_big_array")]
     pub x: [f64; NX],
-    /// Planned CoM positions of the three bodies at stage 1.
-    pub plan_p1: [[f64; 3]; 3],
+    /// The plan: CoM positions of the three bodies at every stage `0..=N`.
+    pub plan_p: [[[f64; 3]; 3]; HORIZON + 1],
     pub solve_ms: f64,
     pub iterations: usize,
     pub status: &'static str,
@@ -126,6 +127,9 @@ pub struct Event {
     pub kind: EventKind,
 }
 
+/// Records travel by value through the channel's preallocated slots; boxing the large one would allocate
+/// on the hot path.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug)]
 pub enum Record {
     Wbc(WbcRecord),
