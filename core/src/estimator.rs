@@ -46,7 +46,8 @@
 
 use crate::dynamics::{DynamicsError, Model, NQ, NV};
 use crate::robot::{RobotDescription, LEGS, NUM_JOINTS};
-use crate::vec3::{self, M3, V3};
+use crate::rotation::zyx_angles;
+use crate::vec3::{self, V3};
 
 /// Size of the SRB state this estimator gives.
 pub const NX_ESTIMATE: usize = 12;
@@ -371,13 +372,4 @@ impl SrbEstimator {
 /// Discrete first-order gain of time constant `tau` over `dt`: `dt / (tau + dt)`, in (0, 1].
 fn gain(dt: f64, tau: f64) -> f64 {
     dt / (tau + dt)
-}
-
-/// ZYX angles `(roll, pitch, yaw)` of a rotation `R = Rz(yaw) Ry(pitch) Rx(roll)`.
-pub fn zyx_angles(r: &M3<f64>) -> V3<f64> {
-    [
-        libm::atan2(r[2][1], r[2][2]),
-        libm::asin((-r[2][0]).clamp(-1.0, 1.0)),
-        libm::atan2(r[1][0], r[0][0]),
-    ]
 }

@@ -16,6 +16,15 @@ pub fn rotation<S: Scalar>(theta: V3<S>) -> M3<S> {
     ]
 }
 
+/// ZYX angles `(roll, pitch, yaw)` of a rotation `R = Rz(yaw) Ry(pitch) Rx(roll)`.
+pub fn zyx_angles(r: &M3<f64>) -> V3<f64> {
+    [
+        libm::atan2(r[2][1], r[2][2]),
+        libm::asin((-r[2][0]).clamp(-1.0, 1.0)),
+        libm::atan2(r[1][0], r[0][0]),
+    ]
+}
+
 /// Euler-angle rate matrix: `θ̇ = A(θ) ω`, singular at pitch ±π/2.
 pub fn euler_rate_matrix<S: Scalar>(theta: V3<S>) -> M3<S> {
     let (sy, cy) = (theta[2].sin(), theta[2].cos());
@@ -63,6 +72,15 @@ mod tests {
                     let want: f64 = (0..3).map(|k| skew[i][k] * rm[k][j]).sum();
                     prop_assert!((rdot - want).abs() < 1e-9, "Rdot[{}][{}] {} vs {}", i, j, rdot, want);
                 }
+            }
+        }
+
+        /// `zyx_angles` inverts `rotation` away from pitch ±π/2.
+        #[test]
+        fn zyx_angles_invert_the_rotation(r in -3.1f64..3.1, p in -1.5f64..1.5, y in -3.1f64..3.1) {
+            let back = zyx_angles(&rotation([r, p, y]));
+            for (a, b) in back.iter().zip([r, p, y]) {
+                prop_assert!((a - b).abs() < 1e-9, "{:?} vs {:?}", back, [r, p, y]);
             }
         }
     }

@@ -57,6 +57,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use tandem_core::barrier::{h_body, CbfParams};
 use tandem_core::robot::{LEGS, NUM_JOINTS};
+use tandem_core::rotation::zyx_angles;
 use tandem_core::team::ROBOTS;
 use tandem_core::vec3;
 use tandem_core::wire::go2::{
@@ -66,7 +67,7 @@ use tandem_dds::rpc::MotionSwitcherServer;
 use tandem_dds::{monotonic_ns, participant, DomainParticipant, RobotLink};
 
 use super::plant::scene;
-use super::sim::{euler_zyx, TeamSim};
+use super::sim::TeamSim;
 use crate::scenario::Scenario;
 
 /// Joint stiffness of the sport-mode stand-in (N m/rad): Unitree's stand examples' gain. A bare PD sags
@@ -598,7 +599,7 @@ impl Bridge {
         st.imu_state.quaternion = b.quat.map(|c| c as f32);
         st.imu_state.gyroscope = f32s(vec3::mul_t(&b.rot, b.ang_vel));
         st.imu_state.accelerometer = f32s(vec3::mul_t(&b.rot, [a[0], a[1], a[2] + g]));
-        st.imu_state.rpy = f32s(euler_zyx(&b.rot));
+        st.imu_state.rpy = f32s(zyx_angles(&b.rot));
         for j in 0..NUM_JOINTS {
             let m = &mut st.motor_state[j];
             m.mode = MODE_SERVO;

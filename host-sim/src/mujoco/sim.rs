@@ -27,6 +27,7 @@ use mujoco_rs::wrappers::mj_model::MjtObjBase;
 
 use super::scene::{names, SceneError, SceneParams};
 use tandem_core::robot::{LEGS, NUM_JOINTS};
+use tandem_core::rotation::zyx_angles;
 use tandem_core::vec3;
 
 /// Why the simulator could not be made.
@@ -460,22 +461,13 @@ impl TeamSim {
 
 /// `(p, θ, ṗ, ω)` from a frame's rotation and angular velocity and the CoM's position and velocity.
 fn srb_state(b: &BodyState, p: [f64; 3], v: [f64; 3]) -> [f64; 12] {
-    let th = euler_zyx(&b.rot);
+    let th = zyx_angles(&b.rot);
     let mut x = [0.0; 12];
     x[..3].copy_from_slice(&p);
     x[3..6].copy_from_slice(&th);
     x[6..9].copy_from_slice(&v);
     x[9..].copy_from_slice(&b.ang_vel);
     x
-}
-
-/// ZYX Euler angles `(roll, pitch, yaw)` of `R = Rz(yaw) Ry(pitch) Rx(roll)`.
-pub fn euler_zyx(r: &[[f64; 3]; 3]) -> [f64; 3] {
-    [
-        r[2][1].atan2(r[2][2]),
-        (-r[2][0]).clamp(-1.0, 1.0).asin(),
-        r[1][0].atan2(r[0][0]),
-    ]
 }
 
 fn normalized(q: &[f64]) -> [f64; 4] {
