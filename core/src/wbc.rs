@@ -153,6 +153,13 @@ pub struct WbcInfo {
     pub grf: [V3<f64>; 4],
 }
 
+/// Largest normal force the WBC of a robot in the team may ask of a foot (N). The NMPC plans within 150 N
+/// per foot (the formulation's choice); when its model is wrong — exp2's 11.2 kg payload against a 5 kg
+/// model — a stance foot of a trotting robot needs more, and capping it at the plan's limit lets the trunk
+/// sink (measured: exp2 in MuJoCo falls at t ≈ 9 s with 150 N, reaches the goal with 400 N). The torque
+/// limits bound what is really applied.
+pub const TEAM_FZ_MAX: f64 = 400.0;
+
 impl Wbc {
     /// Workspace size in bytes.
     pub const BYTES: usize = core::mem::size_of::<Wbc>();
@@ -186,6 +193,25 @@ impl Wbc {
             gravity,
             qp: DenseQp::new(),
         })
+    }
+
+    /// The WBC of a robot carrying the payload at `robot_mount` (the NMPC's `m_R`): the NMPC's friction
+    /// cone with the normal force bounded by [`TEAM_FZ_MAX`] instead of the plan's bound.
+    pub fn carrying(
+        desc: &RobotDescription,
+        gravity: f64,
+        friction: FrictionParams,
+        robot_mount: V3<f64>,
+        gains: WbcGains,
+        dt: f64,
+    ) -> Result<Wbc, WbcError> {
+        let friction = FrictionParams {
+            fz_max: TEAM_FZ_MAX,
+            ..friction
+        };
+        let mut wbc = Wbc::new(desc, gravity, friction, gains, dt)?;
+        wbc.set_mount(robot_mount);
+        Ok(wbc)
     }
 
     /// Torque limit of joint `j` (motor index), N m.

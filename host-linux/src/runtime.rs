@@ -29,10 +29,6 @@ use crate::telemetry::{self, EventKind, Summary};
 /// How long the loops keep damping after a stop before the runtime exits.
 const GRACE: Duration = Duration::from_millis(500);
 
-/// The WBC's normal-force bound per foot (N), as in the MuJoCo closed loop: the NMPC plans within its
-/// 150 N, a trotting robot carrying more than the model's payload needs more.
-const WBC_FZ_MAX: f64 = 400.0;
-
 /// Runs the team until `duration` (s, of wall-clock time from the start) is over or a stop; writes the
 /// telemetry into `out`.
 pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary> {
@@ -94,21 +90,15 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
         }
         let link = tandem_dds::ControllerLink::on(&participant)
             .with_context(|| format!("robot `{}`: rt/lowstate, rt/lowcmd", r.name))?;
-        let friction = tandem_core::friction::FrictionParams {
-            fz_max: WBC_FZ_MAX,
-            ..model.friction
-        };
-        let mut wbc = Box::new(
-            Wbc::new(
-                &desc,
-                model.team.gravity,
-                friction,
-                r.gains.wbc(),
-                period.as_secs_f64(),
-            )
-            .map_err(|e| anyhow::anyhow!("robot `{}`: WBC: {e:?}", r.name))?,
+        let wbc = Wbc::carrying(
+            &desc,
+            model.team.gravity,
+            model.friction,
+            model.team.robot_mount,
+            r.gains.wbc(),
+            period.as_secs_f64(),
         );
-        wbc.set_mount(model.team.robot_mount);
+        let wbc = Box::new(wbc.map_err(|e| anyhow::anyhow!("robot `{}`: WBC: {e:?}", r.name))?);
         let o = state_offset(i);
         let start: [f64; 12] = core::array::from_fn(|k| x_start[o + k]);
         let (est_in, est_out) = triple_buffer::triple_buffer(&Estimate {

@@ -22,13 +22,6 @@ use tandem_core::wbc::{JointCommand, Wbc, WbcGains};
 /// WBC period (s): 500 Hz.
 pub const WBC_DT: f64 = 0.002;
 
-/// Largest normal force the WBC may ask of a foot (N). The NMPC plans within 150 N per foot (the
-/// formulation's choice); when its model is wrong — exp2's 11.2 kg payload against a 5 kg model — a stance
-/// foot of a trotting robot needs more, and capping it at the plan's limit lets the trunk sink (measured:
-/// exp2 in MuJoCo falls at t ≈ 9 s with 150 N, reaches the goal with 400 N). The torque limits bound what
-/// is really applied.
-pub const WBC_FZ_MAX: f64 = 400.0;
-
 pub struct MujocoPlant {
     sim: TeamSim,
     wbc: [Box<Wbc>; ROBOTS],
@@ -44,14 +37,15 @@ impl MujocoPlant {
     pub fn new(scene: &SceneParams, friction: FrictionParams, swing_height: f64) -> Result<MujocoPlant> {
         let sim = TeamSim::new(scene).map_err(|e| anyhow::anyhow!("MuJoCo scene: {e:?}"))?;
         let make = || -> Result<Box<Wbc>> {
-            let friction = FrictionParams {
-                fz_max: WBC_FZ_MAX,
-                ..friction
-            };
-            let mut w = Wbc::new(&scene.robot, scene.gravity, friction, WbcGains::default(), WBC_DT)
-                .map_err(|e| anyhow::anyhow!("WBC: {e:?}"))?;
-            w.set_mount(scene.robot_mount);
-            Ok(Box::new(w))
+            let wbc = Wbc::carrying(
+                &scene.robot,
+                scene.gravity,
+                friction,
+                scene.robot_mount,
+                WbcGains::default(),
+                WBC_DT,
+            );
+            Ok(Box::new(wbc.map_err(|e| anyhow::anyhow!("WBC: {e:?}"))?))
         };
         let mut plant = MujocoPlant {
             sim,
