@@ -1,5 +1,5 @@
 //! Between the core's plain numbers and the Go2's messages: the sensor sample of a `LowState_`, the
-//! `LowCmd_` of twelve joint commands — never beyond the torque limits — and the damping command.
+//! `LowCmd_` of twelve joint commands, never beyond the torque limits.
 
 use tandem_core::estimator::EstimatorMeasurement;
 use tandem_core::robot::NUM_JOINTS;
@@ -64,36 +64,9 @@ pub fn low_cmd(commands: &[JointCommand; NUM_JOINTS]) -> LowCmd {
     cmd
 }
 
-/// The damping command on the wire: every motor in servo mode with the position term off (Unitree's
-/// `PosStopF`), kp 0, kd `kd` toward zero speed (`dq` 0: `VelStopF` would switch the damping off too), no
-/// torque.
-pub fn damping_cmd(kd: f64) -> LowCmd {
-    let mut cmd = LowCmd::sdk_default();
-    for m in &mut cmd.motor_cmd {
-        m.dq = 0.0;
-        m.kd = kd as f32;
-    }
-    cmd.set_crc();
-    cmd
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tandem_core::wire::go2::{HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F};
-
-    #[test]
-    fn damping_cmd_fields_and_crc() {
-        let c = damping_cmd(2.0);
-        assert!(c.crc_ok());
-        assert_eq!((c.head, c.level_flag), (HEAD, LEVEL_LOW));
-        for m in &c.motor_cmd {
-            assert_eq!(
-                (m.mode, m.q, m.dq, m.kp, m.kd, m.tau),
-                (MODE_SERVO, POS_STOP_F, 0.0, 0.0, 2.0, 0.0)
-            );
-        }
-    }
 
     #[test]
     fn limited_commands_stay_within_the_limit_at_the_measured_state() {

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use clap::{Parser, Subcommand};
 use serde_json::json;
 use tandem_core::safety::SafetyLimits;
-use tandem_core::wire::go2::LowState;
+use tandem_core::wire::go2::{LowCmd, LowState};
 
 #[derive(Parser)]
 #[command(
@@ -83,7 +83,7 @@ fn echo(domain: u16, count: usize, timeout: Duration) -> Result<(), String> {
         link.domain_id(),
         tandem_dds::LOWSTATE_TOPIC
     );
-    let cmd = tandem_linux::command::damping_cmd(SafetyLimits::default().damping_kd);
+    let cmd = LowCmd::damping(SafetyLimits::default().damping_kd as f32);
     let (mut received, mut bad_crc) = (0usize, 0usize);
     while received < count {
         if Instant::now() >= deadline {

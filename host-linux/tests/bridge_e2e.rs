@@ -423,9 +423,7 @@ fn kill_bridge(run: &mut Run, domains: [u16; 2]) -> (f64, [Option<f64>; 2]) {
     while first.iter().any(Option::is_none) && watch.elapsed() < Duration::from_secs(2) {
         for (i, (_, l)) in observers.iter_mut().enumerate() {
             while let Some(cmd) = l.try_take().unwrap() {
-                let damping = cmd.motor_cmd[..12]
-                    .iter()
-                    .all(|m| m.kp == 0.0 && m.kd > 0.0 && m.tau == 0.0);
+                let damping = cmd.damps();
                 if damping && first[i].is_none() {
                     first[i] = Some(tandem_dds::monotonic_ns() as f64);
                 }

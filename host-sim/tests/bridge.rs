@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use tandem_core::robot::{RobotDescription, LEGS};
-use tandem_core::wire::go2::{LowCmd, LowState, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F};
+use tandem_core::wire::go2::{LowCmd, LowState, HEAD, LEVEL_LOW};
 use tandem_dds::{participant, ControllerLink};
 use tandem_sim::mujoco::bridge::{BridgeSummary, EndedBy};
 
@@ -63,19 +63,9 @@ impl Drop for Bridge {
     }
 }
 
-/// A damper on the 12 motors: kp 0, kd 2, tau 0, `dq = 0` (the damping target; with `dq = VelStopF` the
-/// velocity term is off and kd does nothing, as on the robot).
+/// A damper: kp 0, kd 2, tau 0, `dq = 0`.
 fn damping() -> LowCmd {
-    let mut cmd = LowCmd {
-        head: HEAD,
-        level_flag: LEVEL_LOW,
-        ..LowCmd::default()
-    };
-    for m in &mut cmd.motor_cmd {
-        (m.mode, m.q, m.dq, m.kp, m.kd, m.tau) = (MODE_SERVO, POS_STOP_F, 0.0, 0.0, 2.0, 0.0);
-    }
-    cmd.set_crc();
-    cmd
+    LowCmd::damping(2.0)
 }
 
 fn home() -> [f64; 12] {

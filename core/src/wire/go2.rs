@@ -20,6 +20,8 @@ pub const POS_STOP_F: f32 = 2.146e9;
 pub const VEL_STOP_F: f32 = 16000.0;
 /// Motor slots in each message; the Go2 uses the first 12.
 pub const NUM_MOTORS: usize = 20;
+/// The motors a Go2 has: its twelve joints, motor indices 0..12.
+pub const JOINTS: usize = 12;
 /// First motor of the front-right leg (the SDK's leg order is FR, FL, RR, RL).
 pub const FR: usize = 0;
 /// First motor of the front-left leg.
@@ -231,5 +233,24 @@ impl LowCmd {
             m.dq = VEL_STOP_F;
         }
         cmd
+    }
+
+    /// The damping command: [`Self::sdk_default`] with every motor at kp 0, kd `kd` toward zero speed
+    /// (`dq` 0: [`VEL_STOP_F`] would switch the damping off too) and no torque; CRC set.
+    pub fn damping(kd: f32) -> Self {
+        let mut cmd = Self::sdk_default();
+        for m in &mut cmd.motor_cmd {
+            m.dq = 0.0;
+            m.kd = kd;
+        }
+        cmd.set_crc();
+        cmd
+    }
+
+    /// Whether the command damps the robot's joints (the first [`JOINTS`] motors): kp 0, kd > 0, no torque.
+    pub fn damps(&self) -> bool {
+        self.motor_cmd[..JOINTS]
+            .iter()
+            .all(|m| m.kp == 0.0 && m.kd > 0.0 && m.tau == 0.0)
     }
 }

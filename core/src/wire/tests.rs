@@ -178,3 +178,30 @@ proptest! {
         prop_assert_eq!(first_difference(&once, &twice), None);
     }
 }
+
+#[test]
+fn the_damping_command_damps_and_checks() {
+    let c = LowCmd::damping(2.0);
+    assert!(c.crc_ok() && c.damps());
+    assert_eq!((c.head, c.level_flag), (HEAD, LEVEL_LOW));
+    for m in &c.motor_cmd {
+        assert_eq!(
+            (m.mode, m.q, m.dq, m.kp, m.kd, m.tau),
+            (MODE_SERVO, POS_STOP_F, 0.0, 0.0, 2.0, 0.0)
+        );
+    }
+    // Stiffness, torque or no damping on any joint is not damping; the unused motors do not count.
+    let mut c = LowCmd::damping(2.0);
+    c.motor_cmd[JOINTS].kp = 5.0;
+    assert!(c.damps());
+    for change in [
+        |m: &mut MotorCmd| m.kp = 1.0,
+        |m: &mut MotorCmd| m.tau = 0.5,
+        |m: &mut MotorCmd| m.kd = 0.0,
+    ] {
+        let mut c = LowCmd::damping(2.0);
+        change(&mut c.motor_cmd[JOINTS - 1]);
+        assert!(!c.damps());
+    }
+    assert!(!LowCmd::sdk_default().damps());
+}

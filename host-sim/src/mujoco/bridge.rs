@@ -478,7 +478,7 @@ impl Bridge {
                 .iter()
                 .all(|m| [m.q, m.dq, m.tau, m.kp, m.kd].iter().all(|v| v.is_finite()));
             let motors = &cmd.motor_cmd[..NUM_JOINTS];
-            let damping = motors.iter().all(|m| m.kp == 0.0 && m.kd > 0.0 && m.tau == 0.0);
+            let damping = cmd.damps();
             let tau_max = motors.iter().map(|m| f64::from(m.tau).abs()).fold(0.0, f64::max);
             let r = &mut self.robots[i];
             let s = &mut r.summary;
