@@ -30,6 +30,15 @@ pub fn h_body<S: Scalar>(cbf: &CbfParams, x: &[S; NX], body: usize, obstacle: [f
     h(cbf, x[o], x[o + 1], obstacle)
 }
 
+/// The smallest `h` of body `body` in global state `x` against any of `obstacles` (∞ without any): how
+/// close a body comes, as monitors and summaries measure it.
+pub fn min_h_body(cbf: &CbfParams, x: &[f64; NX], body: usize, obstacles: &[[f64; 2]]) -> f64 {
+    obstacles
+        .iter()
+        .map(|o| h_body(cbf, x, body, *o))
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// `ψ₁` of body `body`: the exact forward-Euler `Δh + α₁ h`.
 pub fn psi1<S: Scalar>(cbf: &CbfParams, ts: f64, x: &[S; NX], body: usize, obstacle: [f64; 2]) -> S {
     let o = state_offset(body);

@@ -8,7 +8,7 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use tandem_core::barrier::{h_body, CbfParams};
+use tandem_core::barrier::{min_h_body, CbfParams};
 use tandem_core::follow::{hold_grfs, RobotPlan};
 use tandem_core::nmpc::{Nmpc, Options, Start};
 use tandem_core::planner::Planner;
@@ -34,12 +34,11 @@ pub struct NmpcLoop {
 }
 
 impl NmpcLoop {
-    /// Waits for both robots to stand, then plans until the team stops; returns deadline misses and
-    /// stalls.
-    pub fn run(mut self) -> (u64, u64) {
+    /// Waits for both robots to stand, then plans until the team stops.
+    pub fn run(mut self) {
         while !self.shared.ready.iter().all(|r| r.load(Ordering::Relaxed)) {
             if self.shared.stop.reason().is_some() || self.shared.exit.load(Ordering::Relaxed) {
-                return (0, 0);
+                return;
             }
             std::thread::sleep(Duration::from_millis(2));
         }
@@ -91,12 +90,7 @@ impl NmpcLoop {
                     &grf[i],
                 )));
             }
-            let min_h: [f64; 3] = core::array::from_fn(|b| {
-                self.obstacles
-                    .iter()
-                    .map(|o| h_body(&self.safety, &x, b, *o))
-                    .fold(f64::INFINITY, f64::min)
-            });
+            let min_h: [f64; 3] = core::array::from_fn(|b| min_h_body(&self.safety, &x, b, &self.obstacles));
             for i in 0..ROBOTS {
                 let h = min_h[i].min(min_h[PAYLOAD]);
                 let h = if h.is_finite() || h.is_nan() { h } else { f64::NAN };
@@ -118,6 +112,5 @@ impl NmpcLoop {
                 min_h,
             }));
         }
-        (ticker.misses, ticker.stalls)
     }
 }

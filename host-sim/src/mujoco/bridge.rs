@@ -55,7 +55,7 @@ use std::time::{Duration, Instant};
 use anyhow::{ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
-use tandem_core::barrier::{h_body, CbfParams};
+use tandem_core::barrier::{min_h_body, CbfParams};
 use tandem_core::robot::{LEGS, NUM_JOINTS};
 use tandem_core::rotation::zyx_angles;
 use tandem_core::team::ROBOTS;
@@ -536,11 +536,10 @@ impl Bridge {
 
     /// The smallest `h` over bodies and obstacles of the team state `x`.
     fn h_now(&self, x: &[f64; 36]) -> Option<f64> {
-        self.obstacles
-            .iter()
-            .flat_map(|&o| (0..3).map(move |b| (b, o)))
-            .map(|(b, o)| h_body(&self.cbf, x, b, o))
-            .reduce(f64::min)
+        let h = (0..3)
+            .map(|b| min_h_body(&self.cbf, x, b, &self.obstacles))
+            .fold(f64::INFINITY, f64::min);
+        (!self.obstacles.is_empty()).then_some(h)
     }
 
     /// Whatever falls on this step: the robots' states, the log's `state` line, the progress line.
