@@ -1,6 +1,6 @@
 //! The control loops' clock: a fixed-period ticker whose time is its tick count, the program's own clock.
 //!
-//! A loop that wakes later than one period after its deadline missed it (counted). A loop that wakes
+//! A loop that wakes later than one period after its deadline missed it (the telemetry counts these). A loop that wakes
 //! more than [`STALL`] late was frozen — this process, or the whole machine (shared machines freeze
 //! processes for up to ~150 ms) — and says so; either way it does not replay the lost ticks in a burst but
 //! starts the next period from now. Time in the loops, and with it a state's age for the stale-state check,
@@ -27,9 +27,6 @@ pub struct Ticker {
     period: Duration,
     next: Instant,
     tick: u64,
-    pub misses: u64,
-    pub stalls: u64,
-    pub longest_stall_s: f64,
 }
 
 impl Ticker {
@@ -39,9 +36,6 @@ impl Ticker {
             period,
             next: Instant::now(),
             tick: 0,
-            misses: 0,
-            stalls: 0,
-            longest_stall_s: 0.0,
         }
     }
 
@@ -58,11 +52,6 @@ impl Ticker {
             missed: late > self.period,
             stalled: late > STALL,
         };
-        self.misses += u64::from(wake.missed);
-        if wake.stalled {
-            self.stalls += 1;
-            self.longest_stall_s = self.longest_stall_s.max(wake.late_s);
-        }
         // A missed deadline restarts the schedule from now instead of bursting through the lost ticks.
         self.next = if wake.missed { woke } else { self.next } + self.period;
         self.tick += 1;
@@ -91,7 +80,7 @@ mod tests {
         std::thread::sleep(Duration::from_millis(60));
         let w = t.wait();
         assert!(w.missed && w.stalled && w.late_s >= 0.04, "{w:?}");
-        assert_eq!((t.stalls, t.tick()), (1, 2));
+        assert_eq!(t.tick(), 2);
         // The next tick is one period after the late one, not at once.
         let before = Instant::now();
         t.wait();

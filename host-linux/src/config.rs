@@ -3,14 +3,14 @@
 //! interface, DDS domain, description and gains. Unknown keys are refused; errors name the key.
 
 use anyhow::{bail, Context, Result};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::net::Ipv4Addr;
 use std::path::{Path, PathBuf};
 use tandem_core::safety::SafetyLimits;
 use tandem_core::wbc::WbcGains;
 use tandem_sim::scenario::{RobotName, Scenario};
 
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
     /// The scenario file of the mission, relative to the configuration file.
@@ -22,7 +22,7 @@ pub struct Config {
     pub robot: Vec<Robot>,
 }
 
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Runtime {
     /// WBC rate per robot (Hz); the NMPC runs at the model's 60 Hz.
@@ -60,7 +60,7 @@ impl Default for Runtime {
 }
 
 /// [`SafetyLimits`] in the file's units.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Safety {
     /// A state older than this many milliseconds of the runtime's own clock is stale.
@@ -98,7 +98,7 @@ impl Safety {
     }
 }
 
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Robot {
     pub name: String,
@@ -128,7 +128,7 @@ fn default_contact_force() -> f64 {
 }
 
 /// Overrides of the WBC's gains ([`WbcGains`]); absent keys keep the defaults.
-#[derive(Clone, Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Gains {
     pub kp_com: Option<[f64; 3]>,

@@ -33,7 +33,6 @@ use crate::telemetry::{EventKind, Phase, Record, Sink, WbcRecord};
 pub struct Estimate {
     pub t: f64,
     pub x: [f64; 12],
-    pub valid: bool,
 }
 
 /// What the threads share besides the triple buffers: all atomics.
@@ -106,8 +105,8 @@ struct Run {
 }
 
 impl RobotLoop {
-    /// Runs until the team's exit flag; returns the ticker's deadline misses and stalls.
-    pub fn run(mut self) -> anyhow::Result<(u64, u64)> {
+    /// Runs until the team's exit flag.
+    pub fn run(mut self) -> anyhow::Result<()> {
         let model = Model::new(&self.desc, self.gravity).map_err(|e| anyhow::anyhow!("dynamics: {e:?}"))?;
         let params = EstimatorParams {
             rolling_radius: self.rolling_radius,
@@ -194,7 +193,7 @@ impl RobotLoop {
                     .unwrap_or((tick - run.estimated_at).max(1) as f64 * dt);
                 match estimator.update(step, &measurement(&s, stance(&s))) {
                     Ok(x) => {
-                        self.estimates.write(Estimate { t, x, valid: true });
+                        self.estimates.write(Estimate { t, x });
                     }
                     Err(_) => estimator_fault = Some(Fault::NonFinite),
                 }
@@ -229,14 +228,7 @@ impl RobotLoop {
             if self.shared.stop.reason().is_some() {
                 monitor.trip(Fault::Stop);
             }
-            if let (None, Some(fault)) = (before, monitor.fault()) {
-                self.sink
-                    .event(Some(i), t, EventKind::Fault { fault: fault.into() });
-                if fault != Fault::Stop {
-                    self.shared.stop.request(Reason::RobotFault);
-                }
-                set_phase(&mut run, Phase::Damping, t, &self.sink, i);
-            }
+            self.report_fault(before, &monitor, &mut run, t);
 
             // Commands.
             let Some((state, _)) = run.last else {
@@ -258,16 +250,9 @@ impl RobotLoop {
                     match self.whole_body(&mut run, &model, &estimator, &state, t) {
                         Ok(c) => c,
                         Err(()) => {
+                            let before = monitor.fault();
                             monitor.trip(Fault::NonFinite);
-                            self.sink.event(
-                                Some(i),
-                                t,
-                                EventKind::Fault {
-                                    fault: Fault::NonFinite.into(),
-                                },
-                            );
-                            self.shared.stop.request(Reason::RobotFault);
-                            set_phase(&mut run, Phase::Damping, t, &self.sink, i);
+                            self.report_fault(before, &monitor, &mut run, t);
                             damping_command(self.limits.damping_kd)
                         }
                     }
@@ -281,7 +266,21 @@ impl RobotLoop {
             let _ = self.link.write(low_cmd(&commands));
             self.record(tick, t, &wake, &run, taken, &estimator, &q);
         }
-        Ok((ticker.misses, ticker.stalls))
+        Ok(())
+    }
+
+    /// What follows a fault that `monitor` latched since it held `before`: the event, the team's stop
+    /// (unless the stop is the fault), damping.
+    fn report_fault(&self, before: Option<Fault>, monitor: &RobotMonitor, run: &mut Run, t: f64) {
+        let (None, Some(fault)) = (before, monitor.fault()) else {
+            return;
+        };
+        self.sink
+            .event(Some(self.index), t, EventKind::Fault { fault: fault.into() });
+        if fault != Fault::Stop {
+            self.shared.stop.request(Reason::RobotFault);
+        }
+        set_phase(run, Phase::Damping, t, &self.sink, self.index);
     }
 
     /// The WBC's commands while settling (holding the stand) or following the latest plan.

@@ -45,20 +45,7 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
     // About four seconds of records (1060 a second), 4 MB.
     let (sink, writer) = telemetry::channel(4096);
 
-    let header = json!({
-        "scenario": scenario,
-        "robots": config.robot.iter().map(|r| json!({
-            "name": r.name, "interface": r.interface, "domain": r.domain,
-        })).collect::<Vec<_>>(),
-        "wbc_hz": config.runtime.wbc_hz,
-        "nmpc_hz": 1.0 / TS,
-        "safety": {
-            "stale_ms": config.safety.stale_ms,
-            "joint_margin_rad": config.safety.joint_margin_rad,
-            "breach_depth_m": config.safety.breach_depth_m,
-            "damping_kd": config.safety.damping_kd,
-        },
-    });
+    let header = json!({ "config": config, "scenario": scenario, "nmpc_hz": 1.0 / TS });
     let out_dir = out.to_path_buf();
     let writer = std::thread::Builder::new()
         .name("telemetry".into())
@@ -101,11 +88,7 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
         let wbc = Box::new(wbc.map_err(|e| anyhow::anyhow!("robot `{}`: WBC: {e:?}", r.name))?);
         let o = state_offset(i);
         let start: [f64; 12] = core::array::from_fn(|k| x_start[o + k]);
-        let (est_in, est_out) = triple_buffer::triple_buffer(&Estimate {
-            t: 0.0,
-            x: start,
-            valid: false,
-        });
+        let (est_in, est_out) = triple_buffer::triple_buffer(&Estimate { t: 0.0, x: start });
         let (plan_in, plan_out) = triple_buffer::triple_buffer(&None);
         estimates_out.push(est_out);
         plans_in.push(plan_in);
