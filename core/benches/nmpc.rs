@@ -22,8 +22,8 @@ use criterion::{BatchSize, Criterion, SamplingMode};
 use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Duration;
+use tandem_core::model::problem::Problem;
 use tandem_core::nmpc::{Nmpc, Options, SolveInfo, Start};
-use tandem_core::problem::Problem;
 use tandem_sim::instance::load_problem;
 
 /// One benchmark instance: the problem and the closed-loop problem one sample later.

@@ -6,7 +6,7 @@
 use criterion::Criterion;
 use std::hint::black_box;
 use tandem_core::dynamics::NV;
-use tandem_core::friction::FrictionParams;
+use tandem_core::model::friction::FrictionParams;
 use tandem_core::robot::RobotDescription;
 use tandem_core::wbc::{home_configuration, Wbc, WbcGains};
 

@@ -3,10 +3,10 @@
 //! rates by central differences of those solutions, IMU readings from the analytic trajectory.
 
 use proptest::prelude::*;
+use tandem_core::control::estimator::{EstimatorError, EstimatorMeasurement, EstimatorParams, SrbEstimator};
 use tandem_core::dynamics::{Model, NQ};
-use tandem_core::estimator::{EstimatorError, EstimatorMeasurement, EstimatorParams, SrbEstimator};
+use tandem_core::math::rotation::rotation;
 use tandem_core::robot::{RobotDescription, LEGS};
-use tandem_core::rotation::rotation;
 
 const G: f64 = 9.81;
 const DT: f64 = 0.002;

@@ -3,13 +3,13 @@
 //! (the interaction wrenches cancel in the total momentum).
 
 use proptest::prelude::*;
-use tandem_core::barrier::{psi2, CbfParams, BODIES};
-use tandem_core::cost::Weights;
-use tandem_core::coupling::{self, Baumgarte, NPHI};
-use tandem_core::dual::{jacobian, Dual};
-use tandem_core::scalar::Scalar;
-use tandem_core::srb::SrbParams;
-use tandem_core::team::{self, Integrator, Stance, TeamParams, LEGS, NU, NX, ROBOTS};
+use tandem_core::math::dual::{jacobian, Dual};
+use tandem_core::math::scalar::Scalar;
+use tandem_core::model::barrier::{psi2, CbfParams, BODIES};
+use tandem_core::model::cost::Weights;
+use tandem_core::model::coupling::{self, Baumgarte, NPHI};
+use tandem_core::model::srb::SrbParams;
+use tandem_core::model::team::{self, Integrator, Stance, TeamParams, LEGS, NU, NX, ROBOTS};
 
 const NZ: usize = NX + NU;
 

@@ -14,11 +14,11 @@
 
 use core::fmt::{self, Write};
 
-use tandem_core::coupling::{self, Baumgarte, NPHI};
-use tandem_core::dual::{self, Dual};
-use tandem_core::scalar::Scalar;
-use tandem_core::srb::{SrbError, SrbParams};
-use tandem_core::team::{self, Integrator, Stance, TeamParams, LEGS, NU, NX, ROBOTS};
+use tandem_core::math::dual::{self, Dual};
+use tandem_core::math::scalar::Scalar;
+use tandem_core::model::coupling::{self, Baumgarte, NPHI};
+use tandem_core::model::srb::{SrbError, SrbParams};
+use tandem_core::model::team::{self, Integrator, Stance, TeamParams, LEGS, NU, NX, ROBOTS};
 
 /// Inputs of the Jacobian: the state followed by the stage input.
 pub const NZ: usize = NX + NU;

@@ -1,7 +1,7 @@
 //! Between the core's plain numbers and the Go2's messages: the sensor sample of a `LowState_`, the
 //! `LowCmd_` of twelve joint commands, never beyond the torque limits.
 
-use tandem_core::estimator::EstimatorMeasurement;
+use tandem_core::control::estimator::EstimatorMeasurement;
 use tandem_core::robot::NUM_JOINTS;
 use tandem_core::wbc::JointCommand;
 use tandem_core::wire::go2::{LowCmd, LowState};

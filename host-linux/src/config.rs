@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::net::Ipv4Addr;
 use std::path::{Path, PathBuf};
-use tandem_core::safety::SafetyLimits;
+use tandem_core::control::safety::SafetyLimits;
 use tandem_core::wbc::WbcGains;
 use tandem_sim::scenario::{RobotName, Scenario};
 

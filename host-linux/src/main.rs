@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand};
 use serde_json::json;
-use tandem_core::safety::SafetyLimits;
+use tandem_core::control::safety::SafetyLimits;
 use tandem_core::wire::go2::{LowCmd, LowState};
 
 #[derive(Parser)]

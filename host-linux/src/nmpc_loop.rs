@@ -8,13 +8,13 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use tandem_core::barrier::{min_h_body, CbfParams};
-use tandem_core::follow::{hold_grfs, RobotPlan};
+use tandem_core::control::follow::{hold_grfs, RobotPlan};
+use tandem_core::control::planner::Planner;
+use tandem_core::control::reconstruct::payload_state;
+use tandem_core::model::barrier::{min_h_body, CbfParams};
+use tandem_core::model::problem::ModelParams;
+use tandem_core::model::team::{state_offset, LEGS, NX, PAYLOAD, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Options, Start};
-use tandem_core::planner::Planner;
-use tandem_core::problem::ModelParams;
-use tandem_core::reconstruct::payload_state;
-use tandem_core::team::{state_offset, LEGS, NX, PAYLOAD, ROBOTS};
 
 use crate::clock::Ticker;
 use crate::robot_loop::{Estimate, Shared};

@@ -13,12 +13,14 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use tandem_core::control::estimator::{EstimatorParams, SrbEstimator};
+use tandem_core::control::follow::{PlanFollower, RobotPlan};
+use tandem_core::control::safety::{
+    damping_command, Fault, Observation, RobotMonitor, SafetyLimits, StandUp,
+};
 use tandem_core::dynamics::{Model, NQ, NV};
-use tandem_core::estimator::{EstimatorParams, SrbEstimator};
-use tandem_core::follow::{PlanFollower, RobotPlan};
+use tandem_core::math::vec3;
 use tandem_core::robot::{RobotDescription, LEGS, NUM_JOINTS};
-use tandem_core::safety::{damping_command, Fault, Observation, RobotMonitor, SafetyLimits, StandUp};
-use tandem_core::vec3;
 use tandem_core::wbc::{JointCommand, Wbc, WbcTargets};
 use tandem_core::wire::go2::LowState;
 use tandem_dds::ControllerLink;

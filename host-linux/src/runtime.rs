@@ -10,11 +10,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use serde_json::json;
-use tandem_core::barrier::CbfParams;
-use tandem_core::follow::PlanFollower;
+use tandem_core::control::follow::PlanFollower;
+use tandem_core::control::planner::stand_height;
+use tandem_core::model::barrier::CbfParams;
+use tandem_core::model::team::{state_offset, ROBOTS};
 use tandem_core::nmpc::Options;
-use tandem_core::planner::stand_height;
-use tandem_core::team::{state_offset, ROBOTS};
 use tandem_core::wbc::Wbc;
 use tandem_dds::rpc::{Mode, MotionSwitcherClient};
 use tandem_dds::DomainParticipant;

@@ -13,9 +13,9 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
-use tandem_core::problem::HORIZON;
-use tandem_core::safety::Fault;
-use tandem_core::team::NX;
+use tandem_core::control::safety::Fault;
+use tandem_core::model::problem::HORIZON;
+use tandem_core::model::team::NX;
 use tandem_sim::mcap::McapWriter;
 
 /// Where a robot's loop is in its start sequence.

@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 use std::fmt::Write;
-use tandem_core::eval::Evaluation;
+use tandem_core::model::eval::Evaluation;
 
 /// The `--json` report of `eval`.
 #[derive(Debug, Clone, Serialize)]

@@ -4,13 +4,13 @@
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use tandem_core::barrier::CbfParams;
-use tandem_core::cost::Weights;
-use tandem_core::coupling::Baumgarte;
-use tandem_core::friction::FrictionParams;
-use tandem_core::problem::{ModelParams, Problem, HORIZON, MAX_OBSTACLES};
-use tandem_core::srb::{SrbError, SrbParams};
-use tandem_core::team::{Integrator, Stance, TeamParams, LEGS, NX, ROBOTS};
+use tandem_core::model::barrier::CbfParams;
+use tandem_core::model::cost::Weights;
+use tandem_core::model::coupling::Baumgarte;
+use tandem_core::model::friction::FrictionParams;
+use tandem_core::model::problem::{ModelParams, Problem, HORIZON, MAX_OBSTACLES};
+use tandem_core::model::srb::{SrbError, SrbParams};
+use tandem_core::model::team::{Integrator, Stance, TeamParams, LEGS, NX, ROBOTS};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use tandem_core::eval::evaluate;
+use tandem_core::model::eval::evaluate;
 use tandem_core::nmpc::{IterationLog, Nmpc, Options};
 use tandem_sim::evaluate::EvalReport;
 use tandem_sim::instance::load_problem;

@@ -16,15 +16,15 @@
 use std::collections::VecDeque;
 use std::fmt;
 
-use tandem_core::coupling::{self, Baumgarte, NPHI, NPHI_ROBOT};
-use tandem_core::dual::{jacobian, Dual};
-use tandem_core::friction::FrictionParams;
-use tandem_core::linalg;
-use tandem_core::rotation::{euler_rate_matrix, rotation};
-use tandem_core::scalar::Scalar;
-use tandem_core::srb::SrbParams;
-use tandem_core::team::{self, Stance, TeamParams, LEGS, NLAMBDA, NU, NX, PAYLOAD, ROBOTS};
-use tandem_core::vec3::{self, M3, V3};
+use tandem_core::math::dual::{jacobian, Dual};
+use tandem_core::math::linalg;
+use tandem_core::math::rotation::{euler_rate_matrix, rotation};
+use tandem_core::math::scalar::Scalar;
+use tandem_core::math::vec3::{self, M3, V3};
+use tandem_core::model::coupling::{self, Baumgarte, NPHI, NPHI_ROBOT};
+use tandem_core::model::friction::FrictionParams;
+use tandem_core::model::srb::SrbParams;
+use tandem_core::model::team::{self, Stance, TeamParams, LEGS, NLAMBDA, NU, NX, PAYLOAD, ROBOTS};
 
 /// GRFs per robot and leg (FR, FL, RR, RL), world frame (N).
 pub type Grfs = [[[f64; 3]; LEGS]; ROBOTS];
@@ -597,7 +597,7 @@ impl Plant {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tandem_core::team::Integrator;
+    use tandem_core::model::team::Integrator;
 
     const FRICTION: FrictionParams = FrictionParams {
         mu: 0.6,

@@ -13,14 +13,14 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tandem_core::barrier::{h_body, CbfParams};
-use tandem_core::follow::hold_grfs;
-use tandem_core::gait::{Footholds, Trot};
+use tandem_core::control::follow::hold_grfs;
+use tandem_core::control::gait::{Footholds, Trot};
+use tandem_core::control::planner::{nominal_feet, stand_height, team_pose, Line, Planner};
+use tandem_core::control::reconstruct::payload_state;
+use tandem_core::model::barrier::{h_body, CbfParams};
+use tandem_core::model::problem::{Problem, Trajectory};
+use tandem_core::model::team::{lambda_offset, state_offset, NX, PAYLOAD, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Options, Start};
-use tandem_core::planner::{nominal_feet, stand_height, team_pose, Line, Planner};
-use tandem_core::problem::{Problem, Trajectory};
-use tandem_core::reconstruct::payload_state;
-use tandem_core::team::{lambda_offset, state_offset, NX, PAYLOAD, ROBOTS};
 
 /// The NMPC's sample time (s): the paper's 60 Hz.
 pub const TS: f64 = 1.0 / 60.0;
@@ -153,7 +153,11 @@ pub fn robot(
 }
 
 /// The team's start: level, at rest, the payload at `start.payload_xy` with yaw `start.yaw`.
-pub fn start_pose(scenario: &Scenario, team: &tandem_core::team::TeamParams, height: f64) -> [f64; NX] {
+pub fn start_pose(
+    scenario: &Scenario,
+    team: &tandem_core::model::team::TeamParams,
+    height: f64,
+) -> [f64; NX] {
     team_pose(
         team,
         scenario.start.payload_xy,
@@ -164,7 +168,7 @@ pub fn start_pose(scenario: &Scenario, team: &tandem_core::team::TeamParams, hei
 }
 
 /// The planner a scenario asks for.
-pub fn planner(scenario: &Scenario, model: tandem_core::problem::ModelParams) -> Result<Planner> {
+pub fn planner(scenario: &Scenario, model: tandem_core::model::problem::ModelParams) -> Result<Planner> {
     let (desc, srb) = robot(scenario)?;
     let g = &scenario.gait;
     Ok(Planner::new(
@@ -383,7 +387,7 @@ fn fallen(x: &[f64; NX], stand_height: f64) -> Option<String> {
 /// from them (or measured, with the same noise, where the scenario says so).
 fn measure(
     scenario: &Scenario,
-    team: &tandem_core::team::TeamParams,
+    team: &tandem_core::model::team::TeamParams,
     x: &[f64; NX],
     rng: &mut Rng,
 ) -> [f64; NX] {

@@ -5,11 +5,11 @@
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use tandem_core::friction::FrictionParams;
-use tandem_core::problem::{ModelParams, MAX_OBSTACLES};
+use tandem_core::model::friction::FrictionParams;
+use tandem_core::model::problem::{ModelParams, MAX_OBSTACLES};
+use tandem_core::model::srb::SrbParams;
+use tandem_core::model::team::{Integrator, TeamParams};
 use tandem_core::robot::RobotDescription;
-use tandem_core::srb::SrbParams;
-use tandem_core::team::{Integrator, TeamParams};
 
 /// Payload inertia of the reference formulation's 5 kg payload (kg m², body-frame diagonal).
 const PAYLOAD_INERTIA_5KG: [f64; 3] = [0.0542, 0.2833, 0.3042];

@@ -4,8 +4,8 @@ use crate::instance::{fixed, read_json};
 use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use tandem_core::problem::{Trajectory, HORIZON};
-use tandem_core::team::{NU, NX};
+use tandem_core::model::problem::{Trajectory, HORIZON};
+use tandem_core::model::team::{NU, NX};
 
 /// Timing statistics over repeated solves of the same problem (milliseconds).
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]

@@ -3,8 +3,8 @@
 
 use crate::solution::{ResultFile, SolveMs};
 use std::time::{Duration, Instant};
+use tandem_core::model::problem::{Problem, Trajectory};
 use tandem_core::nmpc::{Nmpc, SolveInfo, Start};
-use tandem_core::problem::{Problem, Trajectory};
 
 /// Where the timed solves start.
 pub enum StartFrom {

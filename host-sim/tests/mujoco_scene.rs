@@ -7,9 +7,9 @@
 //! Run with `source tools/setup-mujoco.sh && cargo test -p tandem-sim --features mujoco --release`
 //! (`-- --nocapture` prints the measured numbers).
 
+use tandem_core::math::rotation::{euler_rate_matrix, rotation};
+use tandem_core::math::vec3;
 use tandem_core::robot::{RobotDescription, LEGS, NUM_JOINTS};
-use tandem_core::rotation::{euler_rate_matrix, rotation};
-use tandem_core::vec3;
 use tandem_sim::mujoco::scene::names;
 use tandem_sim::mujoco::sim::quat_to_matrix;
 use tandem_sim::mujoco::{SceneParams, TeamSim};

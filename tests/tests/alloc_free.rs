@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 
 use common::standstill;
 use tandem_core::dynamics::NV;
-use tandem_core::friction::FrictionParams;
+use tandem_core::model::friction::FrictionParams;
 use tandem_core::nmpc::{Nmpc, Options, SolveInfo, Start, Status, WORKSPACE_BYTES};
 use tandem_core::robot::RobotDescription;
 use tandem_core::wbc::{home_configuration, Wbc, WbcGains};
@@ -175,7 +175,10 @@ fn wbc_steps_allocate_nothing() {
         let (out, n) = counted(|| wbc.step(&q, &v, t));
         allocs += n;
         let (cmd, info) = out.unwrap();
-        solved += usize::from(matches!(info.qp.status, tandem_core::dense_qp::QpStatus::Solved));
+        solved += usize::from(matches!(
+            info.qp.status,
+            tandem_core::wbc::dense_qp::QpStatus::Solved
+        ));
         assert!(cmd.iter().all(|c| c.tau_ff.is_finite()));
     }
     println!("500 WBC steps: {solved} QPs solved to tolerance, {allocs} allocations");

@@ -1,4 +1,4 @@
-//! The core's dense QP (`tandem_core::dense_qp`, which serves the whole-body controller) against Clarabel
+//! The core's dense QP (`tandem_core::wbc::dense_qp`, which serves the whole-body controller) against Clarabel
 //! on random strictly feasible convex QPs of the WBC's sizes (30 variables, up to 18 equality and 48
 //! inequality rows). Asserted per QP: both solve; tandem's point is feasible to 1e-8 relative to the right-hand sides; objectives agree to
 //! 1e-8 relative; and the solutions agree in the cost's own metric, `Δᵀ H Δ ≤ 2e-8 · max(1, |J|)` with
@@ -7,7 +7,7 @@
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use tandem_core::dense_qp::{DenseQp, QpOptions, QpStatus};
+use tandem_core::wbc::dense_qp::{DenseQp, QpOptions, QpStatus};
 
 const N: usize = 30;
 const ME: usize = 18;

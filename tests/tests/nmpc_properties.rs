@@ -21,11 +21,11 @@ use common::{make_instances, max_abs_diff, solver, standstill, standstill_path, 
 use proptest::prelude::*;
 use proptest::test_runner::Config;
 use serde_json::{json, Value};
-use tandem_core::barrier::{psi2, BODIES};
-use tandem_core::eval::evaluate;
+use tandem_core::model::barrier::{psi2, BODIES};
+use tandem_core::model::eval::evaluate;
+use tandem_core::model::problem::{InvalidInput, Problem, Reason, Trajectory, HORIZON, MAX_OBSTACLES};
+use tandem_core::model::team::{state_offset, LEGS, NX, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Options, Relaxation, SolveInfo, Start, Status};
-use tandem_core::problem::{InvalidInput, Problem, Reason, Trajectory, HORIZON, MAX_OBSTACLES};
-use tandem_core::team::{state_offset, LEGS, NX, ROBOTS};
 use tandem_sim::instance::{load_problem, parse_json, InstanceFile};
 
 /// Iteration cap of every solve here (enough to converge; what does not converge fails).

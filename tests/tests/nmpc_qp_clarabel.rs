@@ -57,13 +57,13 @@ use std::time::Instant;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use common::{make_instances, standstill_path};
-use tandem_core::eval::evaluate_cost;
+use tandem_core::model::eval::evaluate_cost;
+use tandem_core::model::problem::{Problem, Trajectory, HORIZON};
+use tandem_core::model::team::{grf_offset, LEGS, NU, NX, ROBOTS};
 use tandem_core::nmpc::layout::{barrier_row, NRF};
 use tandem_core::nmpc::qp::QpLinearization;
 use tandem_core::nmpc::stage::planar_indices;
 use tandem_core::nmpc::{Nmpc, Options, SolveInfo, Start, Status};
-use tandem_core::problem::{Problem, Trajectory, HORIZON};
-use tandem_core::team::{grf_offset, LEGS, NU, NX, ROBOTS};
 use tandem_sim::instance::load_problem;
 
 const N: usize = HORIZON;

@@ -2,7 +2,7 @@
 //! 20 random instances of `tools/make_instances.py --seed 7` and the shipped `standstill.json`.
 //!
 //! For every instance, tandem (cold start, 100 iterations at most) must converge, reach IPOPT's cost to a
-//! relative 1e-6 and violate no constraint (as `tandem_core::eval::evaluate` measures it) by more than
+//! relative 1e-6 and violate no constraint (as `tandem_core::model::eval::evaluate` measures it) by more than
 //! 1e-6. The reference itself must have converged, and its plan must score as it says (cost to 1e-9
 //! relative, violations within 1e-6), so that a broken reference cannot make tandem look right or wrong.
 //!
@@ -18,9 +18,9 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use common::{make_instances, max_abs_diff, solver, standstill_path, venv_python, workspace_root, VENV_HINT};
-use tandem_core::eval::evaluate;
+use tandem_core::model::eval::evaluate;
+use tandem_core::model::problem::{Problem, Trajectory};
 use tandem_core::nmpc::{SolveInfo, Start, Status};
-use tandem_core::problem::{Problem, Trajectory};
 use tandem_sim::instance::load_problem;
 use tandem_sim::solution::ResultFile;
 

@@ -4,8 +4,8 @@ use super::kinematics::Kinematics;
 use super::model::Model;
 use super::spatial::{Inertia, Motion, Transform};
 use super::NV;
+use crate::math::scalar::Scalar;
 use crate::robot::NUM_JOINTS;
-use crate::scalar::Scalar;
 
 impl Model {
     /// The 18×18 mass matrix `M(q)`, symmetric (both triangles filled), with each joint's rotor armature on

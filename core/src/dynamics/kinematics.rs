@@ -3,9 +3,9 @@
 use super::model::Model;
 use super::rnea::forward_pass;
 use super::{all_finite, DynamicsError, NQ, NV};
+use crate::math::scalar::Scalar;
+use crate::math::vec3::{self, M3, V3};
 use crate::robot::{Leg, NUM_JOINTS};
-use crate::scalar::Scalar;
-use crate::vec3::{self, M3, V3};
 
 /// `| |quaternion|² − 1 |` above this is refused as not a unit quaternion: far looser than an integrator
 /// that renormalises leaves it, far tighter than any other 4-vector a caller might pass by mistake.

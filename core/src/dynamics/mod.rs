@@ -48,8 +48,8 @@
 //! [`Model::kinematics`] (world placements), [`Model::rnea`], [`Model::mass_matrix`] (CRBA),
 //! [`Model::foot_drifts`] (the RNEA forward pass without gravity or acceleration).
 
+use crate::math::scalar::Scalar;
 use crate::robot::NUM_JOINTS;
-use crate::scalar::Scalar;
 
 mod crba;
 mod kinematics;

@@ -3,9 +3,9 @@
 
 use super::spatial::Inertia;
 use super::DynamicsError;
+use crate::math::scalar::Scalar;
+use crate::math::vec3::M3;
 use crate::robot::{Inertial, RobotDescription, JOINTS_PER_LEG, LEGS, NUM_JOINTS};
-use crate::scalar::Scalar;
-use crate::vec3::M3;
 
 /// A revolute joint's axis, in both the parent's and the child's frame (the two agree: links are unrotated
 /// in their parents at zero angle). The description fixes the hip about x and the thigh and calf about y.

@@ -5,8 +5,8 @@ use super::kinematics::Kinematics;
 use super::model::Model;
 use super::spatial::{Force, Inertia, Motion, Transform};
 use super::{all_finite, DynamicsError, NV};
+use crate::math::scalar::Scalar;
 use crate::robot::NUM_JOINTS;
-use crate::scalar::Scalar;
 
 /// Velocity and acceleration of every body, each in its own frame.
 pub(super) struct Motions<S> {

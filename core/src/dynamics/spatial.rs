@@ -5,9 +5,9 @@
 //! is the velocity of the point at the origin and the angular velocity; a force `(f, n)` is the force and the
 //! moment about the origin. Generic over [`Scalar`] so that RNEA and CRBA can run on dual numbers.
 
+use crate::math::scalar::Scalar;
+use crate::math::vec3::{self, M3, V3};
 use crate::robot::Inertial;
-use crate::scalar::Scalar;
-use crate::vec3::{self, M3, V3};
 
 /// A spatial velocity or acceleration: `lin` of the frame origin, `ang` of the body.
 #[derive(Clone, Copy, Debug)]

@@ -2,9 +2,9 @@
 //! calculus (dual-number derivatives of the kinematics) and with the description's own rigid-body sums.
 
 use super::*;
-use crate::dual::{jacobian, Dual};
+use crate::math::dual::{jacobian, Dual};
+use crate::math::vec3;
 use crate::robot::{RobotDescription, LEGS};
-use crate::vec3;
 use proptest::prelude::*;
 
 fn robots() -> [RobotDescription; 3] {

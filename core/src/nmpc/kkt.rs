@@ -15,17 +15,17 @@
 
 use super::layout::{barrier_row, lambda_index, StageLayout, FEET, FRICTION_ROWS, NF, NLAM, NR, NRF};
 use super::stage::{friction_rows, planar_indices, StageJacobians, StageRows};
-use crate::barrier::BODIES;
-use crate::coupling::NPHI;
-use crate::friction::FrictionParams;
-use crate::linalg::{
+use crate::math::linalg::{
     cholesky, cholesky_solve_cols, cholesky_solve_packed, lu, lu_solve, lu_solve_cols, lu_solve_t, mul_nn,
     mul_nv, mul_sym_packed_v, mul_tn, mul_tn_upper, mul_tv, pack_lower, pack_upper, packed_len,
     transpose_into, unpack_symmetric,
 };
-use crate::problem::{HORIZON, MAX_OBSTACLES};
-use crate::srb::NX_SRB;
-use crate::team::{state_offset, NU, NX};
+use crate::model::barrier::BODIES;
+use crate::model::coupling::NPHI;
+use crate::model::friction::FrictionParams;
+use crate::model::problem::{HORIZON, MAX_OBSTACLES};
+use crate::model::srb::NX_SRB;
+use crate::model::team::{state_offset, NU, NX};
 
 const N: usize = HORIZON;
 

@@ -4,9 +4,9 @@
 //! body × obstacle slot), so a warm start can carry slacks and duals across solves row by row; a mask says
 //! which slots are active at a stage.
 
-use crate::barrier::BODIES;
-use crate::problem::{Problem, MAX_OBSTACLES};
-use crate::team::{grf_offset, lambda_offset, Stance, LEGS, NLAMBDA, ROBOTS};
+use crate::model::barrier::BODIES;
+use crate::model::problem::{Problem, MAX_OBSTACLES};
+use crate::model::team::{grf_offset, lambda_offset, Stance, LEGS, NLAMBDA, ROBOTS};
 
 /// Feet of the team.
 pub const FEET: usize = ROBOTS * LEGS;
@@ -76,7 +76,7 @@ impl StageLayout {
     }
 
     /// Layouts of every stage of a problem.
-    pub fn all(problem: &Problem) -> [StageLayout; crate::problem::HORIZON] {
+    pub fn all(problem: &Problem) -> [StageLayout; crate::model::problem::HORIZON] {
         core::array::from_fn(|k| StageLayout::new(&problem.stages[k], problem.obstacles.len()))
     }
 }

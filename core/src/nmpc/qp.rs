@@ -6,9 +6,9 @@
 
 use super::layout::{StageLayout, NRF};
 use super::stage::{self, planar_indices, StageJacobians, StageRows, StageValues};
-use crate::barrier::BODIES;
-use crate::problem::{Problem, Trajectory, HORIZON, MAX_OBSTACLES};
-use crate::team::{NU, NX};
+use crate::model::barrier::BODIES;
+use crate::model::problem::{Problem, Trajectory, HORIZON, MAX_OBSTACLES};
+use crate::model::team::{NU, NX};
 
 const N: usize = HORIZON;
 

@@ -10,10 +10,10 @@ use super::kkt::{Kkt, KktError, Rhs, Step};
 use super::layout::{barrier_row, StageLayout, FEET, FRICTION_ROWS, NR, NRB, NRF};
 use super::qp::QpLinearization;
 use super::stage::{self, friction_rows, planar_indices, StageJacobians, StageRows, StageValues};
-use crate::barrier::BODIES;
-use crate::coupling::NPHI;
-use crate::problem::{InvalidInput, Problem, Reason, Trajectory, HORIZON, MAX_OBSTACLES};
-use crate::team::{grf_offset, LEGS, NU, NX, ROBOTS};
+use crate::model::barrier::BODIES;
+use crate::model::coupling::NPHI;
+use crate::model::problem::{InvalidInput, Problem, Reason, Trajectory, HORIZON, MAX_OBSTACLES};
+use crate::model::team::{grf_offset, LEGS, NU, NX, ROBOTS};
 
 const N: usize = HORIZON;
 
@@ -465,7 +465,7 @@ impl Nmpc {
         }
         self.evaluate(problem, lin);
         info.kkt_residual = kkt_res;
-        let score = crate::eval::evaluate(problem, &self.trajectory());
+        let score = crate::model::eval::evaluate(problem, &self.trajectory());
         info.cost = score.cost.total();
         info.max_violation = score.violations.max();
         for r in self.relaxations(problem) {
@@ -1148,7 +1148,7 @@ impl Nmpc {
     fn merit(&self, problem: &Problem, target: f64, trial: bool) -> f64 {
         let it = if trial { &self.trial } else { &self.it.primal };
         let traj = Trajectory { x: it.x, u: it.u };
-        let mut phi = self.obj_scale * crate::eval::evaluate_cost(problem, &traj).total();
+        let mut phi = self.obj_scale * crate::model::eval::evaluate_cost(problem, &traj).total();
         for k in 0..N {
             for slot in 0..NR {
                 if self.layouts[k].active[slot] {

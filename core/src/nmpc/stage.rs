@@ -1,19 +1,19 @@
 //! One stage of the NMPC: values and exact Jacobians of its dynamics, coupling and inequality rows.
 
 use super::layout::{barrier_row, StageLayout, FEET, FRICTION_ROWS, NR, NRF};
-use crate::barrier::{CbfParams, BODIES};
-use crate::coupling::NPHI_ROBOT;
-use crate::coupling::{self, NPHI};
-use crate::dual::{jacobian_into, Dual};
-use crate::friction::FrictionParams;
-use crate::problem::{ModelParams, Problem};
-use crate::rotation::rotation;
-use crate::scalar::Scalar;
-use crate::srb::{self, SrbParams, SrbState, NX_SRB};
-use crate::team::{
+use crate::math::dual::{jacobian_into, Dual};
+use crate::math::rotation::rotation;
+use crate::math::scalar::Scalar;
+use crate::math::vec3::{self, M3, V3};
+use crate::model::barrier::{CbfParams, BODIES};
+use crate::model::coupling::NPHI_ROBOT;
+use crate::model::coupling::{self, NPHI};
+use crate::model::friction::FrictionParams;
+use crate::model::problem::{ModelParams, Problem};
+use crate::model::srb::{self, SrbParams, SrbState, NX_SRB};
+use crate::model::team::{
     self, grf_offset, state_offset, Integrator, Stance, LEGS, NLAMBDA, NU, NU_ROBOT, NX, PAYLOAD, ROBOTS,
 };
-use crate::vec3::{self, M3, V3};
 
 /// Inputs to the dual-number pass: `(x, u)`.
 const NZ: usize = NX + NU;
@@ -400,15 +400,15 @@ pub fn rows(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::barrier::psi2;
-    use crate::cost::Weights;
-    use crate::coupling::Baumgarte;
-    use crate::dual::jacobian;
+    use crate::math::dual::jacobian;
+    use crate::model::barrier::psi2;
+    use crate::model::cost::Weights;
+    use crate::model::coupling::Baumgarte;
     use proptest::prelude::*;
 
     fn model(kp: f64, kd: f64) -> ModelParams {
         ModelParams {
-            team: crate::team::TeamParams {
+            team: crate::model::team::TeamParams {
                 robot: SrbParams::new(
                     15.0,
                     [[0.11, 0.002, -0.004], [0.002, 0.25, 0.001], [-0.004, 0.001, 0.28]],

@@ -41,10 +41,10 @@
 //! A1 legs are derived from the left-front leg by Unitree's own xacro sign rules ([`unitree_urdf_leg`]),
 //! which reproduce their URDFs exactly.
 
-use crate::rotation::rotation;
-use crate::scalar::Scalar;
-use crate::srb::{SrbError, SrbParams};
-use crate::vec3;
+use crate::math::rotation::rotation;
+use crate::math::scalar::Scalar;
+use crate::math::vec3;
+use crate::model::srb::{SrbError, SrbParams};
 
 /// Joints per leg (hip/abduction, thigh/hip-pitch, calf/knee).
 pub const JOINTS_PER_LEG: usize = 3;
@@ -512,7 +512,7 @@ pub use unitree_urdf::{unitree_urdf_leg, unitree_urdf_robot, Attached, UrdfLegTe
 #[allow(clippy::approx_constant, clippy::needless_range_loop)]
 mod tests {
     use super::*;
-    use crate::dual::jacobian;
+    use crate::math::dual::jacobian;
     use proptest::prelude::*;
 
     fn all() -> [RobotDescription; 3] {

@@ -55,11 +55,11 @@ use std::time::{Duration, Instant};
 use anyhow::{ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
-use tandem_core::barrier::{min_h_body, CbfParams};
+use tandem_core::math::rotation::zyx_angles;
+use tandem_core::math::vec3;
+use tandem_core::model::barrier::{min_h_body, CbfParams};
+use tandem_core::model::team::ROBOTS;
 use tandem_core::robot::{LEGS, NUM_JOINTS};
-use tandem_core::rotation::zyx_angles;
-use tandem_core::team::ROBOTS;
-use tandem_core::vec3;
 use tandem_core::wire::go2::{
     LowCmd, LowState, MotorCmd, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F, VEL_STOP_F,
 };

@@ -3,7 +3,7 @@
 //! evaluated at every MuJoCo step as the motor drivers do, clipped to the torque limits).
 //!
 //! Per WBC step the targets come from the robot's share of the tick's plan through
-//! [`tandem_core::follow`], as in the Linux runtime.
+//! [`tandem_core::control::follow`], as in the Linux runtime.
 
 use super::sim::TeamSim;
 use super::SceneParams;
@@ -11,12 +11,12 @@ use crate::plant::{Pushes, TickReport};
 use crate::run::{run_on, RunOutput, TeamPlant, TickContext, TS};
 use crate::scenario::Scenario;
 use anyhow::Result;
+use tandem_core::control::follow::{PlanFollower, RobotPlan};
 use tandem_core::dynamics::{NQ, NV};
-use tandem_core::follow::{PlanFollower, RobotPlan};
-use tandem_core::friction::FrictionParams;
+use tandem_core::math::vec3;
+use tandem_core::model::friction::FrictionParams;
+use tandem_core::model::team::{NX, ROBOTS};
 use tandem_core::robot::{RobotDescription, NUM_JOINTS};
-use tandem_core::team::{NX, ROBOTS};
-use tandem_core::vec3;
 use tandem_core::wbc::{JointCommand, Wbc, WbcGains};
 
 /// WBC period (s): 500 Hz.

@@ -59,8 +59,8 @@
 
 use core::fmt::Write;
 
+use tandem_core::math::vec3;
 use tandem_core::robot::{Inertial, Leg, RobotDescription, LEGS};
-use tandem_core::vec3;
 
 /// Everything the scene is made of. [`Default`] is the default scenario's team: two Go2s, the 5 kg
 /// payload of FORMULATION.md's example with mounts ±0.5 m along x and the robots' mounts 0.1 m above

@@ -26,9 +26,9 @@ use mujoco_rs::prelude::*;
 use mujoco_rs::wrappers::mj_model::MjtObjBase;
 
 use super::scene::{names, SceneError, SceneParams};
+use tandem_core::math::rotation::zyx_angles;
+use tandem_core::math::vec3;
 use tandem_core::robot::{LEGS, NUM_JOINTS};
-use tandem_core::rotation::zyx_angles;
-use tandem_core::vec3;
 
 /// Why the simulator could not be made.
 #[derive(Debug)]

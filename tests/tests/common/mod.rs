@@ -10,8 +10,8 @@ use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+use tandem_core::model::problem::Problem;
 use tandem_core::nmpc::{Nmpc, Options};
-use tandem_core::problem::Problem;
 use tandem_sim::instance::load_problem;
 
 /// What to do when the Python reference tools are missing.

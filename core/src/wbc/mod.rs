@@ -17,12 +17,14 @@
 //! The SRB's CoM is the base-fixed point at the composite CoM of the home pose (as the NMPC's model has it).
 //! Solved by [`DenseQp`], statically sized: 30 variables, 18 equality and up to 44 inequality rows.
 
-use crate::dense_qp::{DenseQp, QpInfo, QpOptions, QpStatus};
+pub mod dense_qp;
+
+use self::dense_qp::{DenseQp, QpInfo, QpOptions, QpStatus};
 use crate::dynamics::{DynamicsError, Kinematics, Model, NQ, NV};
-use crate::friction::FrictionParams;
+use crate::math::rotation::rotation;
+use crate::math::vec3::{self, M3, V3};
+use crate::model::friction::FrictionParams;
 use crate::robot::{RobotDescription, LEGS, NUM_JOINTS};
-use crate::rotation::rotation;
-use crate::vec3::{self, M3, V3};
 
 /// QP variables: accelerations and four GRFs.
 pub const NX_WBC: usize = NV + 12;

@@ -2,12 +2,12 @@
 //! line from start to goal at `v_des`, the trot's contacts over the horizon, and footholds (latched at
 //! touchdown, predicted by the Raibert heuristic until then).
 
-use crate::gait::{Footholds, Trot};
-use crate::problem::{ModelParams, Problem, HORIZON, MAX_OBSTACLES};
+use crate::control::gait::{Footholds, Trot};
+use crate::math::rotation::rotation;
+use crate::math::vec3;
+use crate::model::problem::{ModelParams, Problem, HORIZON, MAX_OBSTACLES};
+use crate::model::team::{state_offset, Stance, TeamParams, LEGS, NX, PAYLOAD, ROBOTS};
 use crate::robot::{DerivedSrb, RobotDescription};
-use crate::rotation::rotation;
-use crate::team::{state_offset, Stance, TeamParams, LEGS, NX, PAYLOAD, ROBOTS};
-use crate::vec3;
 
 /// The task: carry the payload's CoM from `start` to `goal` in a straight line.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -246,8 +246,8 @@ impl Planner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::coupling::phi;
-    use crate::team::Integrator;
+    use crate::model::coupling::phi;
+    use crate::model::team::Integrator;
 
     fn planner() -> Planner {
         let desc = RobotDescription::go2();
@@ -255,7 +255,7 @@ mod tests {
         let team = TeamParams {
             robot: srb.params,
             robot_mount: [0.0, 0.0, 0.1],
-            payload: crate::srb::SrbParams::diagonal(5.0, [0.0542, 0.2833, 0.3042]).unwrap(),
+            payload: crate::model::srb::SrbParams::diagonal(5.0, [0.0542, 0.2833, 0.3042]).unwrap(),
             payload_mounts: [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]],
             gravity: 9.81,
             ts: 1.0 / 60.0,

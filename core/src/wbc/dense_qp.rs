@@ -13,7 +13,7 @@
 //!
 //! `H` must be positive definite on the null space of `A`; rank-deficient `A` is refused.
 
-use crate::linalg;
+use crate::math::linalg;
 
 /// How a solve ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

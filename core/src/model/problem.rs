@@ -1,11 +1,11 @@
 //! One NMPC problem instance, statically sized: the model, the measured state, the references, the contact
 //! schedule with footholds, and the obstacles (FORMULATION.md, "Problem instance file").
 
-use crate::barrier::CbfParams;
-use crate::cost::Weights;
-use crate::coupling::Baumgarte;
-use crate::friction::FrictionParams;
-use crate::team::{Stance, TeamParams, NU, NX};
+use crate::model::barrier::CbfParams;
+use crate::model::cost::Weights;
+use crate::model::coupling::Baumgarte;
+use crate::model::friction::FrictionParams;
+use crate::model::team::{Stance, TeamParams, NU, NX};
 
 /// Horizon length N (stages); the reference formulation's 8.
 pub const HORIZON: usize = 8;
@@ -114,7 +114,7 @@ fn check_unit_gain(field: &'static str, v: f64) -> Result<(), InvalidInput> {
 
 /// The SRB parameters' fields are public: a caller may have set them by hand, so they are checked again
 /// here — finite, and the stored inverse really the inverse of a positive definite inertia.
-fn check_inertia(field: &'static str, p: &crate::srb::SrbParams) -> Result<(), InvalidInput> {
+fn check_inertia(field: &'static str, p: &crate::model::srb::SrbParams) -> Result<(), InvalidInput> {
     check_finite(
         field,
         p.inertia_body
@@ -122,7 +122,7 @@ fn check_inertia(field: &'static str, p: &crate::srb::SrbParams) -> Result<(), I
             .flatten()
             .chain(p.inertia_body_inv.iter().flatten()),
     )?;
-    match crate::srb::SrbParams::new(p.mass, p.inertia_body) {
+    match crate::model::srb::SrbParams::new(p.mass, p.inertia_body) {
         Ok(fresh) => {
             let close = fresh
                 .inertia_body_inv
@@ -166,7 +166,7 @@ impl ModelParams {
         }
     }
 
-    /// Checks the scalars that [`SrbParams`](crate::srb::SrbParams) does not already guard.
+    /// Checks the scalars that [`SrbParams`](crate::model::srb::SrbParams) does not already guard.
     pub fn validate(&self) -> Result<(), InvalidInput> {
         let t = &self.team;
         check_positive("model.ts", t.ts)?;
@@ -236,7 +236,7 @@ impl Problem {
         next.stages.copy_within(1.., 0);
         let last = &mut next.stages[HORIZON - 1];
         for (i, feet) in last.feet.iter_mut().enumerate() {
-            let o = crate::team::state_offset(i);
+            let o = crate::model::team::state_offset(i);
             for foot in feet.iter_mut() {
                 for c in 0..2 {
                     foot[c] += self.xref[HORIZON][o + c] - self.xref[HORIZON - 1][o + c];

@@ -1,7 +1,7 @@
 //! The scalar the models are written over.
 //!
 //! Every model function in the core is generic over [`Scalar`], so that one piece of code gives values
-//! (`f64`) and exact derivatives (forward-mode [`Dual`](crate::dual::Dual) numbers) — no finite
+//! (`f64`) and exact derivatives (forward-mode [`Dual`](crate::math::dual::Dual) numbers) — no finite
 //! differences, no second copy of the physics to keep in step.
 
 use core::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};

@@ -4,7 +4,7 @@
 //! `k` and the plant's tick `n + k` then agree on which feet carry load. A trot lifts the diagonal pairs
 //! FR+RL and FL+RR in turn; both robots start from a stand with all feet down.
 
-use crate::team::{LEGS, ROBOTS};
+use crate::model::team::{LEGS, ROBOTS};
 
 /// Diagonal pair of a leg in [`LEGS`](crate::robot::LEGS) order (FR, FL, RR, RL): FR and RL are pair 0.
 const PAIR: [u64; LEGS] = [0, 1, 1, 0];

@@ -5,10 +5,10 @@
 //! the two mount points are relative to each other, its position from the mount points, and its velocity
 //! from theirs. A motion-capture measurement can replace this where a host has one.
 
-use crate::rotation::rotation;
-use crate::srb::{SrbState, NX_SRB};
-use crate::team::{state_offset, TeamParams, NX, PAYLOAD, ROBOTS};
-use crate::vec3::{self, V3};
+use crate::math::rotation::rotation;
+use crate::math::vec3::{self, V3};
+use crate::model::srb::{SrbState, NX_SRB};
+use crate::model::team::{state_offset, TeamParams, NX, PAYLOAD, ROBOTS};
 
 /// Fills the payload's part of `x` from the two robots' parts.
 pub fn payload_state(params: &TeamParams, x: &mut [f64; NX]) {
@@ -74,9 +74,9 @@ fn column_z(r: &[[f64; 3]; 3]) -> V3<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::coupling;
-    use crate::srb::SrbParams;
-    use crate::team::Integrator;
+    use crate::model::coupling;
+    use crate::model::srb::SrbParams;
+    use crate::model::team::Integrator;
     use proptest::prelude::*;
 
     fn params(mount_x: f64) -> TeamParams {

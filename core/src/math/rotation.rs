@@ -1,8 +1,8 @@
 //! ZYX Euler angles: `R(θ) = Rz(yaw)·Ry(pitch)·Rx(roll)` maps body to world, and `θ̇ = A(θ) ω` with `ω`
 //! the angular velocity in the world frame (FORMULATION.md).
 
-use crate::scalar::Scalar;
-use crate::vec3::{M3, V3};
+use crate::math::scalar::Scalar;
+use crate::math::vec3::{M3, V3};
 
 /// Rotation matrix body → world of `θ = (roll, pitch, yaw)`.
 pub fn rotation<S: Scalar>(theta: V3<S>) -> M3<S> {
@@ -37,8 +37,8 @@ pub fn euler_rate_matrix<S: Scalar>(theta: V3<S>) -> M3<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dual::{jacobian, Dual};
-    use crate::vec3::mul;
+    use crate::math::dual::{jacobian, Dual};
+    use crate::math::vec3::mul;
     use proptest::prelude::*;
 
     proptest! {

@@ -1,11 +1,11 @@
 //! Scoring a candidate solution of a [`Problem`]: its cost, broken down, and the largest violation of each
 //! constraint family. Any solver's output can be judged by the same numbers.
 
-use crate::barrier::{psi2, BODIES};
-use crate::cost::CostBreakdown;
-use crate::coupling;
-use crate::problem::{Problem, Trajectory, HORIZON};
-use crate::team::{self, grf_offset, LEGS, NX, ROBOTS};
+use crate::model::barrier::{psi2, BODIES};
+use crate::model::cost::CostBreakdown;
+use crate::model::coupling;
+use crate::model::problem::{Problem, Trajectory, HORIZON};
+use crate::model::team::{self, grf_offset, LEGS, NX, ROBOTS};
 
 /// Largest violation of each constraint family, each in its own units.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -102,7 +102,7 @@ pub const fn decision_variables() -> usize {
 /// Number of constraints as FORMULATION.md counts them, for `obstacles` obstacles: initial state, and per
 /// stage dynamics, coupling, four pyramid faces per foot, and one barrier row per body and obstacle.
 pub const fn constraints(obstacles: usize) -> usize {
-    NX + HORIZON * (NX + coupling::NPHI + ROBOTS * LEGS * crate::friction::FACES + BODIES * obstacles)
+    NX + HORIZON * (NX + coupling::NPHI + ROBOTS * LEGS * crate::model::friction::FACES + BODIES * obstacles)
 }
 
 #[cfg(test)]

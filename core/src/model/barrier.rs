@@ -3,8 +3,8 @@
 //! For body b and obstacle ℓ: `h(p) = ‖p_xy − oℓ‖ − d_thr`,
 //! `ψ₁(x) = h(p + Ts ṗ) − (1 − α₁) h(p)` and `ψ₂,k = ψ₁(x_{k+1}) − (1 − α₂) ψ₁(x_k) ≥ 0`.
 
-use crate::scalar::Scalar;
-use crate::team::{state_offset, NX};
+use crate::math::scalar::Scalar;
+use crate::model::team::{state_offset, NX};
 
 /// Bodies a barrier guards: robot 1, robot 2, payload.
 pub const BODIES: usize = 3;

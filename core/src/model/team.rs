@@ -4,10 +4,10 @@
 //! Global state (36): `[x¹, x², xᴸ]`. Input per stage (34):
 //! `[f¹_FR, f¹_FL, f¹_RR, f¹_RL, λ¹ᴸ, f²_FR, f²_FL, f²_RR, f²_RL, λ²ᴸ]`.
 
-use crate::rotation::rotation;
-use crate::scalar::Scalar;
-use crate::srb::{self, SrbParams, SrbState, NX_SRB};
-use crate::vec3::{self, V3};
+use crate::math::rotation::rotation;
+use crate::math::scalar::Scalar;
+use crate::math::vec3::{self, V3};
+use crate::model::srb::{self, SrbParams, SrbState, NX_SRB};
 
 /// Number of robots in the team.
 pub const ROBOTS: usize = 2;

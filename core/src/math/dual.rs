@@ -3,7 +3,7 @@
 //! A [`Dual<K>`] carries a value and `K` directional derivatives. [`jacobian`] seeds `K` input columns at a
 //! time, so the width trades stack size (small `K` on a microcontroller) against passes over the model.
 
-use crate::scalar::Scalar;
+use crate::math::scalar::Scalar;
 use core::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 
 /// A value and its derivatives along `K` seeded directions.

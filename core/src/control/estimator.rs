@@ -45,9 +45,9 @@
 //! [`DerivedSrb::com_base`]: crate::robot::DerivedSrb::com_base
 
 use crate::dynamics::{DynamicsError, Model, NQ, NV};
+use crate::math::rotation::zyx_angles;
+use crate::math::vec3::{self, V3};
 use crate::robot::{RobotDescription, LEGS, NUM_JOINTS};
-use crate::rotation::zyx_angles;
-use crate::vec3::{self, V3};
 
 /// Size of the SRB state this estimator gives.
 pub const NX_ESTIMATE: usize = 12;
@@ -207,7 +207,7 @@ impl SrbEstimator {
             return Err(EstimatorError::NonFinite);
         }
         let x = initial_state;
-        let r = crate::rotation::rotation([x[3], x[4], x[5]]);
+        let r = crate::math::rotation::rotation([x[3], x[4], x[5]]);
         let c = vec3::mul(&r, self.com_base);
         let omega = [x[9], x[10], x[11]];
         self.p_base = vec3::sub([x[0], x[1], x[2]], c);

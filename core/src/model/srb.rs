@@ -1,9 +1,9 @@
 //! One single rigid body (SRB): its parameters, its 12-dimensional state, and its accelerations under a
 //! net wrench.
 
-use crate::rotation::euler_rate_matrix;
-use crate::scalar::Scalar;
-use crate::vec3::{self, M3, V3};
+use crate::math::rotation::euler_rate_matrix;
+use crate::math::scalar::Scalar;
+use crate::math::vec3::{self, M3, V3};
 
 /// Entries per SRB state `x = (p, θ, ṗ, ω)`.
 pub const NX_SRB: usize = 12;

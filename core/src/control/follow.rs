@@ -6,12 +6,12 @@
 //! wrench are the plan's first; a foot in the air follows [`swing`] from where it lifted off to the
 //! planner's foothold, arriving at its touchdown time.
 
-use crate::gait::swing;
+use crate::control::gait::swing;
+use crate::control::planner::Planner;
+use crate::math::vec3::V3;
+use crate::model::problem::{Problem, Trajectory};
+use crate::model::team::{grf_offset, lambda_offset, state_offset, LEGS, NX, ROBOTS};
 use crate::nmpc::Status;
-use crate::planner::Planner;
-use crate::problem::{Problem, Trajectory};
-use crate::team::{grf_offset, lambda_offset, state_offset, LEGS, NX, ROBOTS};
-use crate::vec3::V3;
 use crate::wbc::WbcTargets;
 
 /// Where a foot in the air lands (the ground point of its foothold, world) and when (host time, s).

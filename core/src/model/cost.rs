@@ -3,9 +3,9 @@
 //! Quadratic forms without a ½; the k = 0 state term is included so costs compare as numbers across
 //! solvers; GRFs are penalized absolutely (no gravity offset).
 
-use crate::scalar::Scalar;
-use crate::srb::NX_SRB;
-use crate::team::{lambda_offset, NLAMBDA, NU, NU_ROBOT, NX, ROBOTS};
+use crate::math::scalar::Scalar;
+use crate::model::srb::NX_SRB;
+use crate::model::team::{lambda_offset, NLAMBDA, NU, NU_ROBOT, NX, ROBOTS};
 
 /// Diagonal weights.
 #[derive(Clone, Copy, Debug, PartialEq)]

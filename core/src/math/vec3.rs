@@ -3,7 +3,7 @@
 //! Plain arrays rather than a linear-algebra crate: the models need a handful of 3-vector operations, and
 //! they must work for dual numbers as well as `f64`.
 
-use crate::scalar::Scalar;
+use crate::math::scalar::Scalar;
 
 pub type V3<S> = [S; 3];
 /// Row-major 3×3 matrix.

@@ -4,11 +4,11 @@
 //! aligned, which locks relative roll and pitch and leaves relative yaw free. The NMPC enforces the
 //! acceleration-level form `φ̈ + k_d φ̇ + k_p φ = 0` with the exact second derivative.
 
-use crate::rotation::rotation;
-use crate::scalar::Scalar;
-use crate::srb::SrbState;
-use crate::team::{self, Stance, TeamParams, NU, NX, PAYLOAD, ROBOTS};
-use crate::vec3::{self, M3, V3};
+use crate::math::rotation::rotation;
+use crate::math::scalar::Scalar;
+use crate::math::vec3::{self, M3, V3};
+use crate::model::srb::SrbState;
+use crate::model::team::{self, Stance, TeamParams, NU, NX, PAYLOAD, ROBOTS};
 
 /// Coupling rows per robot.
 pub const NPHI_ROBOT: usize = 5;
