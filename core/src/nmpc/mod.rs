@@ -6,10 +6,15 @@
 //! plan comes back even when safety cannot be met. Everything is statically sized: the workspace is one
 //! [`Nmpc`] value of [`WORKSPACE_BYTES`] bytes.
 
+mod iterate;
 pub mod kkt;
 pub mod layout;
+mod linearize;
+mod merit;
 pub mod qp;
+mod rows;
 pub mod solver;
 pub mod stage;
+mod start;
 
 pub use solver::{IterationLog, Nmpc, Options, Relaxation, SolveInfo, Start, Status, WORKSPACE_BYTES};
