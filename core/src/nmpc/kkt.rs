@@ -78,6 +78,78 @@ impl StageFactor {
         wb: [[[0.0; 8]; 8]; BODIES],
     };
 
+    /// Eliminates the interaction wrenches: LU-factors `∂(coupling)/∂λ` and forms `T_x`, `T_v` of
+    /// `dλ = T_x dx + T_v dv + t`, the wrench columns `B_λ`, the reduced `B' = B_v + B_λ T_v`, the bodies'
+    /// diagonal blocks of `A`, and `A' = A + B_λ T_x` into `jac.a` (the last three only `has_state`, i.e.
+    /// past stage 0).
+    fn eliminate_wrenches(
+        &mut self,
+        layout: &StageLayout,
+        jac: &mut StageJacobians,
+        has_state: bool,
+    ) -> Result<(), KktError> {
+        let nv = layout.nv;
+        for i in 0..NLAM {
+            for j in 0..NLAM {
+                self.dl[i][j] = jac.cu[i][lambda_index(j)];
+            }
+        }
+        if !lu(NLAM, &mut self.dl, &mut self.piv) {
+            return Err(KktError::Coupling);
+        }
+        for i in 0..NLAM {
+            if has_state {
+                for j in 0..NX {
+                    self.tx[i][j] = -jac.cx[i][j];
+                }
+            }
+            for v in 0..nv {
+                self.tv[i][v] = -jac.cu[i][layout.vidx[v]];
+            }
+        }
+        if has_state {
+            lu_solve_cols(NLAM, NX, &self.dl, &self.piv, &mut self.tx);
+        }
+        lu_solve_cols(NLAM, nv, &self.dl, &self.piv, &mut self.tv);
+        for i in 0..NX {
+            for j in 0..NLAM {
+                self.bl[i][j] = jac.b[i][lambda_index(j)];
+            }
+            for v in 0..nv {
+                self.bp[i][v] = jac.b[i][layout.vidx[v]];
+            }
+        }
+        if has_state {
+            for b in 0..BODIES {
+                let o = state_offset(b);
+                for r in 0..NX_SRB {
+                    self.a[b][r].copy_from_slice(&jac.a[o + r][o..o + NX_SRB]);
+                }
+            }
+            for i in 0..NX {
+                self.ap_row(i, &mut jac.a[i]);
+            }
+        }
+        mul_nn(NX, nv, NLAM, &self.bl, &self.tv, &mut self.bp, true);
+        Ok(())
+    }
+
+    /// The barrier weights per body, `W = Σ σ [ga; gb][ga; gb]ᵀ` over its active rows ([`StageFactor::wb`]).
+    fn barrier_weights(&mut self, layout: &StageLayout, sigma: &[f64; NR], rows: &StageRows) {
+        for b in 0..BODIES {
+            let w = &mut self.wb[b];
+            *w = [[0.0; 8]; 8];
+            for slot in body_slots(layout, b) {
+                let v = row_vector(rows, slot);
+                for i in 0..8 {
+                    for j in 0..8 {
+                        w[i][j] += sigma[slot] * v[i] * v[j];
+                    }
+                }
+            }
+        }
+    }
+
     /// Row `i` of `A' = A + B_λ T_x`.
     fn ap_row(&self, i: usize, row: &mut [f64; NX]) {
         let (b, r) = (i / NX_SRB, i % NX_SRB);
@@ -136,6 +208,208 @@ struct Scratch {
     wv: [[f64; NF]; NLAM],
     ya: [[f64; NX]; 4],
     yb: [[f64; NF]; 4],
+}
+
+/// The steps of [`Kkt::factor_stage`] that build the stage Hessian and the Riccati step in the scratch
+/// blocks.
+impl Scratch {
+    /// Starts the stage Hessian: `Q` the objective's state diagonal, `R` its input diagonal plus the
+    /// friction rows' barrier terms `σ g gᵀ` per stance foot (`S` is started by [`Scratch::add_wrenches`]).
+    fn objective_and_friction(
+        &mut self,
+        layout: &StageLayout,
+        hx: &[f64; NX],
+        hu: &[f64; NU],
+        sigma: &[f64; NR],
+        grad: &[[f64; 3]; FRICTION_ROWS],
+    ) {
+        let nv = layout.nv;
+        self.q = [[0.0; NX]; NX];
+        for i in 0..NX {
+            self.q[i][i] = hx[i];
+        }
+        for i in 0..nv {
+            self.r[i][..nv].fill(0.0);
+            self.r[i][i] = hu[layout.vidx[i]];
+        }
+        let mut v0 = 0;
+        for foot in 0..FEET {
+            if !layout.active[foot * FRICTION_ROWS] {
+                continue;
+            }
+            for (r, g) in grad.iter().enumerate() {
+                let sg = sigma[foot * FRICTION_ROWS + r];
+                for i in 0..3 {
+                    for j in 0..3 {
+                        self.r[v0 + i][v0 + j] += sg * g[i] * g[j];
+                    }
+                }
+            }
+            v0 += 3;
+        }
+    }
+
+    /// The eliminated wrenches' cost in stage variables (`H_λ` the wrenches' diagonal input Hessian):
+    /// `T_xᵀ H_λ T_x` onto `Q`, `S = T_vᵀ H_λ T_x`, `T_vᵀ H_λ T_v` onto `R`.
+    fn add_wrenches(&mut self, st: &StageFactor, hl: &[f64; NLAM], nv: usize, has_state: bool) {
+        for i in 0..NLAM {
+            for j in 0..NX {
+                self.w[i][j] = if has_state { hl[i] * st.tx[i][j] } else { 0.0 };
+            }
+            for v in 0..nv {
+                self.wv[i][v] = hl[i] * st.tv[i][v];
+            }
+        }
+        if has_state {
+            mul_tn(NX, NX, NLAM, &st.tx, &self.w, &mut self.q, true);
+            mul_tn(nv, NX, NLAM, &st.tv, &self.w, &mut self.s, false);
+        }
+        mul_tn(nv, nv, NLAM, &st.tv, &self.wv, &mut self.r, true);
+    }
+
+    /// The barrier rows in stage variables: Δ = E dx + G (dx, dv) with E selecting the body's planar
+    /// coordinates at k and G = [A'; B'] their rows at k + 1; the term is [E; G]ᵀ W [E; G], formed
+    /// through Y = W_bb G so that each body costs one 4-row product.
+    fn add_barriers(&mut self, st: &StageFactor, ap: &[[f64; NX]; NX], nv: usize, has_state: bool) {
+        for b in 0..BODIES {
+            let idx = planar_indices(b);
+            let w = &st.wb[b];
+            let (ya, yb) = (&mut self.ya, &mut self.yb);
+            for i in 0..4 {
+                ya[i] = [0.0; NX];
+                yb[i] = [0.0; NF];
+                for j in 0..4 {
+                    let wbb = w[4 + i][4 + j];
+                    if has_state {
+                        for (y, a) in ya[i].iter_mut().zip(&ap[idx[j]]) {
+                            *y += wbb * a;
+                        }
+                    }
+                    for (y, bv) in yb[i][..nv].iter_mut().zip(&st.bp[idx[j]][..nv]) {
+                        *y += wbb * bv;
+                    }
+                }
+            }
+            for i in 0..4 {
+                let ri = idx[i];
+                for v in 0..nv {
+                    let g = st.bp[ri][v];
+                    for u in 0..nv {
+                        self.r[v][u] += g * yb[i][u];
+                    }
+                }
+                if !has_state {
+                    continue;
+                }
+                for c in 0..NX {
+                    let g = ap[ri][c];
+                    if g != 0.0 {
+                        for (q, y) in self.q[c].iter_mut().zip(&ya[i]) {
+                            *q += g * y;
+                        }
+                    }
+                }
+                for v in 0..nv {
+                    let g = st.bp[ri][v];
+                    for (sv, y) in self.s[v].iter_mut().zip(&ya[i]) {
+                        *sv += g * y;
+                    }
+                }
+                // E terms: W_aa on the planar block, W_ab G and its transpose.
+                for j in 0..4 {
+                    self.q[ri][idx[j]] += w[i][j];
+                    let wab = w[i][4 + j];
+                    for c in 0..NX {
+                        let t = wab * ap[idx[j]][c];
+                        self.q[ri][c] += t;
+                        self.q[c][ri] += t;
+                    }
+                    for v in 0..nv {
+                        self.s[v][ri] += wab * st.bp[idx[j]][v];
+                    }
+                }
+            }
+        }
+    }
+
+    /// The Riccati step's input side: with `P = P_{k+1}`, the reduced input Hessian `R̂ = R + B'ᵀ P B'` and
+    /// `Ŝ = S + B'ᵀ P A'`, and `R̂`'s Cholesky factor into [`StageFactor::rchol`]. Leaves `P A'` in `p` for
+    /// [`Scratch::cost_to_go`].
+    fn factor_inputs(
+        &mut self,
+        st: &mut StageFactor,
+        ap: &[[f64; NX]; NX],
+        nv: usize,
+        has_state: bool,
+    ) -> Result<(), KktError> {
+        // P A' and P B' are formed as (A'ᵀP)ᵀ and (B'ᵀP)ᵀ (P is symmetric): the products then skip the zero
+        // entries of A' and B' — half of A' (position and attitude rows are sparse) and the position and
+        // attitude rows of B' (forward Euler: the input moves only velocities).
+        unpack_symmetric(NX, &st.p_next, &mut self.p);
+        mul_tn(nv, NX, NX, &st.bp, &self.p, &mut self.t, false);
+        transpose_into(nv, NX, &self.t, &mut self.pb);
+        mul_tn(nv, nv, NX, &st.bp, &self.pb, &mut self.r, true);
+        if has_state {
+            mul_tn(NX, NX, NX, ap, &self.p, &mut self.t, false);
+            transpose_into(NX, NX, &self.t, &mut self.p);
+            mul_tn(nv, NX, NX, &st.bp, &self.p, &mut self.s, true);
+        }
+        // Near convergence the barrier weights of active rows reach 1e12 and more; rounding can then cost
+        // the reduced Hessian its definiteness. A growing diagonal shift restores it (an inexact Newton
+        // step, still consistent with the row updates computed from it).
+        let dmax = (0..nv).fold(0.0_f64, |m, i| m.max(self.r[i][i].abs()));
+        let mut shift = 0.0;
+        loop {
+            self.chol = self.r;
+            for i in 0..nv {
+                self.chol[i][i] += shift;
+            }
+            if cholesky(nv, &mut self.chol) {
+                break;
+            }
+            shift = if shift == 0.0 {
+                1e-14 * (1.0 + dmax)
+            } else {
+                shift * 100.0
+            };
+            if shift.is_nan() || shift >= 1e-4 * (1.0 + dmax) {
+                return Err(KktError::Hessian);
+            }
+        }
+        pack_lower(nv, &self.chol, &mut st.rchol);
+        Ok(())
+    }
+
+    /// The Riccati step's state side (past stage 0): the feedback `K = −R̂⁻¹ Ŝ` into [`StageFactor::k`] and
+    /// the cost-to-go `P_k = Q + A'ᵀ P A' + Ŝᵀ K` packed into `p_prev` (the previous stage's `p_next`).
+    fn cost_to_go(
+        &mut self,
+        st: &mut StageFactor,
+        ap: &[[f64; NX]; NX],
+        nv: usize,
+        p_prev: &mut [f64; packed_len(NX)],
+    ) {
+        for v in 0..nv {
+            st.k[v] = self.s[v];
+        }
+        cholesky_solve_cols(nv, NX, &self.chol, &mut st.k);
+        for row in st.k.iter_mut().take(nv) {
+            for e in row.iter_mut() {
+                *e = -*e;
+            }
+        }
+        // P_k is symmetric: only its upper triangle is formed, over Q's (Q is symmetric by construction, so
+        // its upper triangle is the average of its two halves), and packed.
+        let q = &mut self.q;
+        for i in 0..NX {
+            for j in i..NX {
+                q[i][j] = 0.5 * (q[i][j] + q[j][i]);
+            }
+        }
+        mul_tn_upper(NX, NX, ap, &self.p, q);
+        mul_tn_upper(NX, nv, &self.s, &st.k, q);
+        pack_upper(NX, q, p_prev);
+    }
 }
 
 /// Why a factorization failed.
@@ -256,6 +530,12 @@ impl Kkt {
     /// diagonal blocks are read (see [`StageFactor::a`]); it is then overwritten with the dense `A'` that
     /// the factorization's products need (`jac` is the caller's working copy, and saving a block of
     /// scratch matters here).
+    ///
+    /// The steps, in order: eliminate the interaction wrenches ([`StageFactor::eliminate_wrenches`]); the
+    /// stage Hessian from the objective and the friction rows ([`Scratch::objective_and_friction`]), the
+    /// eliminated wrenches ([`Scratch::add_wrenches`]) and the barrier rows
+    /// ([`StageFactor::barrier_weights`], [`Scratch::add_barriers`]); the Riccati step
+    /// ([`Scratch::factor_inputs`], [`Scratch::cost_to_go`]).
     #[allow(clippy::too_many_arguments)]
     pub fn factor_stage(
         &mut self,
@@ -270,232 +550,24 @@ impl Kkt {
         let (grad, _) = friction_rows(&self.friction);
         let (head, tail) = self.stages.split_at_mut(k);
         let (st, sc) = (&mut tail[0], &mut self.scratch);
-        let nv = layout.nv;
-
-        // Wrench elimination.
+        let hl = &mut self.hl[k];
         for i in 0..NLAM {
-            for j in 0..NLAM {
-                st.dl[i][j] = jac.cu[i][lambda_index(j)];
-            }
-            self.hl[k][i] = hu[lambda_index(i)];
-        }
-        if !lu(NLAM, &mut st.dl, &mut st.piv) {
-            return Err(KktError::Coupling);
+            hl[i] = hu[lambda_index(i)];
         }
         // Stage 0's state is fixed (dx₀ = 0): nothing that multiplies it is formed there, and stage 0's
         // T_x and A' stay zero.
         let has_state = k > 0;
-        for i in 0..NLAM {
-            if has_state {
-                for j in 0..NX {
-                    st.tx[i][j] = -jac.cx[i][j];
-                }
-            }
-            for v in 0..nv {
-                st.tv[i][v] = -jac.cu[i][layout.vidx[v]];
-            }
-        }
-        if has_state {
-            lu_solve_cols(NLAM, NX, &st.dl, &st.piv, &mut st.tx);
-        }
-        lu_solve_cols(NLAM, nv, &st.dl, &st.piv, &mut st.tv);
-        for i in 0..NX {
-            for j in 0..NLAM {
-                st.bl[i][j] = jac.b[i][lambda_index(j)];
-            }
-            for v in 0..nv {
-                st.bp[i][v] = jac.b[i][layout.vidx[v]];
-            }
-        }
-        if has_state {
-            for b in 0..BODIES {
-                let o = state_offset(b);
-                for r in 0..NX_SRB {
-                    st.a[b][r].copy_from_slice(&jac.a[o + r][o..o + NX_SRB]);
-                }
-            }
-            for i in 0..NX {
-                st.ap_row(i, &mut jac.a[i]);
-            }
-        }
+        st.eliminate_wrenches(layout, jac, has_state)?;
         // A' from here on (stage 0: not formed, and not read).
         let ap = &jac.a;
-        mul_nn(NX, nv, NLAM, &st.bl, &st.tv, &mut st.bp, true);
-
-        // Stage Hessian: objective, rows, eliminated wrenches, barrier cross terms.
-        sc.q = [[0.0; NX]; NX];
-        for i in 0..NX {
-            sc.q[i][i] = hx[i];
-        }
-        for i in 0..nv {
-            sc.r[i][..nv].fill(0.0);
-            sc.r[i][i] = hu[layout.vidx[i]];
-        }
-        let mut v0 = 0;
-        for foot in 0..FEET {
-            if !layout.active[foot * FRICTION_ROWS] {
-                continue;
-            }
-            for (r, g) in grad.iter().enumerate() {
-                let sg = sigma[foot * FRICTION_ROWS + r];
-                for i in 0..3 {
-                    for j in 0..3 {
-                        sc.r[v0 + i][v0 + j] += sg * g[i] * g[j];
-                    }
-                }
-            }
-            v0 += 3;
-        }
-        for b in 0..BODIES {
-            let w = &mut st.wb[b];
-            *w = [[0.0; 8]; 8];
-            for slot in body_slots(layout, b) {
-                let v = row_vector(rows, slot);
-                for i in 0..8 {
-                    for j in 0..8 {
-                        w[i][j] += sigma[slot] * v[i] * v[j];
-                    }
-                }
-            }
-        }
-        for i in 0..NLAM {
-            for j in 0..NX {
-                sc.w[i][j] = if has_state {
-                    self.hl[k][i] * st.tx[i][j]
-                } else {
-                    0.0
-                };
-            }
-            for v in 0..nv {
-                sc.wv[i][v] = self.hl[k][i] * st.tv[i][v];
-            }
-        }
+        sc.objective_and_friction(layout, hx, hu, sigma, &grad);
+        st.barrier_weights(layout, sigma, rows);
+        sc.add_wrenches(st, hl, layout.nv, has_state);
+        sc.add_barriers(st, ap, layout.nv, has_state);
+        sc.factor_inputs(st, ap, layout.nv, has_state)?;
         if has_state {
-            mul_tn(NX, NX, NLAM, &st.tx, &sc.w, &mut sc.q, true);
-            mul_tn(nv, NX, NLAM, &st.tv, &sc.w, &mut sc.s, false);
+            sc.cost_to_go(st, ap, layout.nv, &mut head[k - 1].p_next);
         }
-        mul_tn(nv, nv, NLAM, &st.tv, &sc.wv, &mut sc.r, true);
-        // Barrier rows in stage variables: Δ = E dx + G (dx, dv) with E selecting the body's planar
-        // coordinates at k and G = [A'; B'] their rows at k + 1; the term is [E; G]ᵀ W [E; G], formed
-        // through Y = W_bb G so that each body costs one 4-row product.
-        for b in 0..BODIES {
-            let idx = planar_indices(b);
-            let w = &st.wb[b];
-            let (ya, yb) = (&mut sc.ya, &mut sc.yb);
-            for i in 0..4 {
-                ya[i] = [0.0; NX];
-                yb[i] = [0.0; NF];
-                for j in 0..4 {
-                    let wbb = w[4 + i][4 + j];
-                    if has_state {
-                        for (y, a) in ya[i].iter_mut().zip(&ap[idx[j]]) {
-                            *y += wbb * a;
-                        }
-                    }
-                    for (y, bv) in yb[i][..nv].iter_mut().zip(&st.bp[idx[j]][..nv]) {
-                        *y += wbb * bv;
-                    }
-                }
-            }
-            for i in 0..4 {
-                let ri = idx[i];
-                for v in 0..nv {
-                    let g = st.bp[ri][v];
-                    for u in 0..nv {
-                        sc.r[v][u] += g * yb[i][u];
-                    }
-                }
-                if k == 0 {
-                    continue;
-                }
-                for c in 0..NX {
-                    let g = ap[ri][c];
-                    if g != 0.0 {
-                        for (q, y) in sc.q[c].iter_mut().zip(&ya[i]) {
-                            *q += g * y;
-                        }
-                    }
-                }
-                for v in 0..nv {
-                    let g = st.bp[ri][v];
-                    for (sv, y) in sc.s[v].iter_mut().zip(&ya[i]) {
-                        *sv += g * y;
-                    }
-                }
-                // E terms: W_aa on the planar block, W_ab G and its transpose.
-                for j in 0..4 {
-                    sc.q[ri][idx[j]] += w[i][j];
-                    let wab = w[i][4 + j];
-                    for c in 0..NX {
-                        let t = wab * ap[idx[j]][c];
-                        sc.q[ri][c] += t;
-                        sc.q[c][ri] += t;
-                    }
-                    for v in 0..nv {
-                        sc.s[v][ri] += wab * st.bp[idx[j]][v];
-                    }
-                }
-            }
-        }
-
-        // Riccati step. P A' and P B' are formed as (A'ᵀP)ᵀ and (B'ᵀP)ᵀ (P is symmetric): the products then
-        // skip the zero entries of A' and B' — half of A' (position and attitude rows are sparse) and the
-        // position and attitude rows of B' (forward Euler: the input moves only velocities).
-        unpack_symmetric(NX, &st.p_next, &mut sc.p);
-        mul_tn(nv, NX, NX, &st.bp, &sc.p, &mut sc.t, false);
-        transpose_into(nv, NX, &sc.t, &mut sc.pb);
-        mul_tn(nv, nv, NX, &st.bp, &sc.pb, &mut sc.r, true);
-        if has_state {
-            mul_tn(NX, NX, NX, ap, &sc.p, &mut sc.t, false);
-            transpose_into(NX, NX, &sc.t, &mut sc.p);
-            mul_tn(nv, NX, NX, &st.bp, &sc.p, &mut sc.s, true);
-        }
-        // Near convergence the barrier weights of active rows reach 1e12 and more; rounding can then cost
-        // the reduced Hessian its definiteness. A growing diagonal shift restores it (an inexact Newton
-        // step, still consistent with the row updates computed from it).
-        let dmax = (0..nv).fold(0.0_f64, |m, i| m.max(sc.r[i][i].abs()));
-        let mut shift = 0.0;
-        loop {
-            sc.chol = sc.r;
-            for i in 0..nv {
-                sc.chol[i][i] += shift;
-            }
-            if cholesky(nv, &mut sc.chol) {
-                break;
-            }
-            shift = if shift == 0.0 {
-                1e-14 * (1.0 + dmax)
-            } else {
-                shift * 100.0
-            };
-            if shift.is_nan() || shift >= 1e-4 * (1.0 + dmax) {
-                return Err(KktError::Hessian);
-            }
-        }
-        pack_lower(nv, &sc.chol, &mut st.rchol);
-        if k == 0 {
-            return Ok(());
-        }
-        for v in 0..nv {
-            st.k[v] = sc.s[v];
-        }
-        cholesky_solve_cols(nv, NX, &sc.chol, &mut st.k);
-        for row in st.k.iter_mut().take(nv) {
-            for e in row.iter_mut() {
-                *e = -*e;
-            }
-        }
-        // P_k = Q + A'ᵀ P A' + Ŝᵀ K, symmetric: only its upper triangle is formed, over Q's (Q is symmetric
-        // by construction, so its upper triangle is the average of its two halves), and packed.
-        let q = &mut sc.q;
-        for i in 0..NX {
-            for j in i..NX {
-                q[i][j] = 0.5 * (q[i][j] + q[j][i]);
-            }
-        }
-        mul_tn_upper(NX, NX, ap, &sc.p, q);
-        mul_tn_upper(NX, nv, &sc.s, &st.k, q);
-        pack_upper(NX, q, &mut head[k - 1].p_next);
         Ok(())
     }
 
