@@ -18,7 +18,7 @@ use tandem_core::math::dual::{self, Dual};
 use tandem_core::math::scalar::Scalar;
 use tandem_core::model::coupling::{self, Baumgarte, NPHI};
 use tandem_core::model::srb::{SrbError, SrbParams};
-use tandem_core::model::team::{self, Integrator, Stance, TeamParams, LEGS, NU, NX, ROBOTS};
+use tandem_core::model::team::{self, Integrator, Stance, TeamParams, BODIES, LEGS, NU, NX, ROBOTS};
 
 /// Inputs of the Jacobian: the state followed by the stage input.
 pub const NZ: usize = NX + NU;
@@ -71,7 +71,7 @@ pub fn team_params() -> Result<TeamParams, SrbError> {
 /// Per body (robot 1, robot 2, payload): position (m), ZYX Euler angles (rad), linear velocity (m/s),
 /// angular velocity (rad/s, world frame).
 #[rustfmt::skip]
-const BODY_STATES: [[[f64; 3]; 4]; 3] = [
+const BODY_STATES: [[[f64; 3]; 4]; BODIES] = [
     [[0.52, 0.03, 0.29], [0.05, -0.04, 0.12], [0.31, 0.04, -0.02], [0.15, -0.25, 0.35]],
     [[-0.47, 0.08, 0.27], [-0.03, 0.06, 0.09], [0.28, 0.07, 0.01], [-0.12, 0.18, 0.3]],
     [[0.02, 0.05, 0.39], [0.02, 0.03, 0.11], [0.3, 0.05, -0.01], [0.05, 0.1, 0.32]],

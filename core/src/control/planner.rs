@@ -6,7 +6,7 @@ use crate::control::gait::{Footholds, Trot};
 use crate::math::rotation::rotation;
 use crate::math::vec3;
 use crate::model::problem::{ModelParams, Problem, HORIZON, MAX_OBSTACLES};
-use crate::model::team::{state_offset, Stance, TeamParams, LEGS, NX, PAYLOAD, ROBOTS};
+use crate::model::team::{state_offset, Stance, TeamParams, BODIES, LEGS, NX, PAYLOAD, ROBOTS};
 use crate::robot::{DerivedSrb, RobotDescription};
 
 /// The task: carry the payload's CoM from `start` to `goal` in a straight line.
@@ -61,7 +61,7 @@ pub fn team_pose(
     let payload_z = robot_height + team.robot_mount[2] - team.payload_mounts[0][2];
     let pl = [payload_xy[0], payload_xy[1], payload_z];
     let mut x = [0.0; NX];
-    for b in 0..3 {
+    for b in 0..BODIES {
         let p = if b == PAYLOAD {
             pl
         } else {
@@ -293,7 +293,7 @@ mod tests {
         let prob = p.problem(10, &x);
         for (k, r) in prob.xref.iter().enumerate() {
             assert!(phi(&p.model.team, r).iter().all(|v| v.abs() < 1e-12), "stage {k}");
-            for b in 0..3 {
+            for b in 0..BODIES {
                 let o = state_offset(b);
                 assert!((r[o + 5] - libm::atan2(4.0, 3.0)).abs() < 1e-12);
                 assert!((r[o + 6] - 0.18).abs() < 1e-12 && (r[o + 7] - 0.24).abs() < 1e-12);

@@ -10,6 +10,10 @@ use crate::math::vec3::{self, V3};
 use crate::model::srb::{SrbState, NX_SRB};
 use crate::model::team::{state_offset, TeamParams, NX, PAYLOAD, ROBOTS};
 
+/// Two robots: the payload's yaw is the direction from one mount point to the other, its z-axis the mean
+/// of two. A team of more robots needs a fit over all mount points here.
+const _: () = assert!(ROBOTS == 2);
+
 /// Fills the payload's part of `x` from the two robots' parts.
 pub fn payload_state(params: &TeamParams, x: &mut [f64; NX]) {
     let robots: [SrbState<f64>; ROBOTS] =

@@ -6,6 +6,7 @@
 //! decision), and one robot's fault damps the whole team, because the other robot cannot carry the payload
 //! alone.
 
+use crate::model::team::ROBOTS;
 use crate::robot::{RobotDescription, LEGS, NUM_JOINTS};
 use crate::wbc::JointCommand;
 
@@ -146,18 +147,18 @@ impl RobotMonitor {
 /// The team's supervisor: one robot's fault stops both.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TeamSupervisor {
-    pub robots: [RobotMonitor; 2],
+    pub robots: [RobotMonitor; ROBOTS],
 }
 
 impl TeamSupervisor {
     pub fn new(desc: &RobotDescription, limits: SafetyLimits) -> TeamSupervisor {
         TeamSupervisor {
-            robots: [RobotMonitor::new(desc, limits); 2],
+            robots: [RobotMonitor::new(desc, limits); ROBOTS],
         }
     }
 
-    /// Checks both robots; if either has faulted, the other is stopped too. Returns the faults.
-    pub fn check(&mut self, observations: [&Observation; 2]) -> [Option<Fault>; 2] {
+    /// Checks every robot; if one has faulted, the others are stopped too. Returns the faults.
+    pub fn check(&mut self, observations: [&Observation; ROBOTS]) -> [Option<Fault>; ROBOTS] {
         for (m, o) in self.robots.iter_mut().zip(observations) {
             m.check(o);
         }
@@ -166,7 +167,7 @@ impl TeamSupervisor {
                 m.trip(Fault::Stop);
             }
         }
-        [self.robots[0].fault(), self.robots[1].fault()]
+        core::array::from_fn(|i| self.robots[i].fault())
     }
 
     /// The operator's stop (SIGINT, keyboard e-stop).

@@ -4,10 +4,9 @@
 //! `ψ₁(x) = h(p + Ts ṗ) − (1 − α₁) h(p)` and `ψ₂,k = ψ₁(x_{k+1}) − (1 − α₂) ψ₁(x_k) ≥ 0`.
 
 use crate::math::scalar::Scalar;
+/// Bodies a barrier guards: every body of the team.
+pub use crate::model::team::BODIES;
 use crate::model::team::{state_offset, NX};
-
-/// Bodies a barrier guards: robot 1, robot 2, payload.
-pub const BODIES: usize = 3;
 
 /// Safety margin and class-K gains of the barriers.
 #[derive(Clone, Copy, Debug, PartialEq)]

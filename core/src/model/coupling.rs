@@ -7,8 +7,8 @@
 use crate::math::rotation::rotation;
 use crate::math::scalar::Scalar;
 use crate::math::vec3::{self, M3, V3};
-use crate::model::srb::SrbState;
-use crate::model::team::{self, Stance, TeamParams, NU, NX, PAYLOAD, ROBOTS};
+use crate::model::srb::{SrbState, NX_SRB};
+use crate::model::team::{self, Stance, TeamParams, BODIES, NU, NX, PAYLOAD, ROBOTS};
 
 /// Coupling rows per robot.
 pub const NPHI_ROBOT: usize = 5;
@@ -62,8 +62,12 @@ pub fn robot_derivatives<S: Scalar>(
 }
 
 /// `φ`, `φ̇` and `φ̈` of every robot, given the bodies' angular and linear accelerations.
-fn derivatives<S: Scalar>(params: &TeamParams, x: &[S; NX], acc: &[(V3<S>, V3<S>); 3]) -> [[S; NPHI]; 3] {
-    let body = |b: usize| &x[team::state_offset(b)..team::state_offset(b) + 12];
+fn derivatives<S: Scalar>(
+    params: &TeamParams,
+    x: &[S; NX],
+    acc: &[(V3<S>, V3<S>); BODIES],
+) -> [[S; NPHI]; 3] {
+    let body = |b: usize| &x[team::state_offset(b)..team::state_offset(b) + NX_SRB];
     let mut out = [[S::zero(); NPHI]; 3];
     for i in 0..ROBOTS {
         let d = robot_derivatives(params, i, body(i), body(PAYLOAD), acc[i], acc[PAYLOAD]);
@@ -82,13 +86,13 @@ pub fn combine<S: Scalar>(gains: &Baumgarte, d: &[[S; NPHI_ROBOT]; 3]) -> [S; NP
 /// The position-level constraint `φ(x)`, which the plant must keep at zero.
 pub fn phi<S: Scalar>(params: &TeamParams, x: &[S; NX]) -> [S; NPHI] {
     let zero = [S::zero(); 3];
-    derivatives(params, x, &[(zero, zero); 3])[0]
+    derivatives(params, x, &[(zero, zero); BODIES])[0]
 }
 
 /// The velocity-level constraint `φ̇(x)`.
 pub fn phi_dot<S: Scalar>(params: &TeamParams, x: &[S; NX]) -> [S; NPHI] {
     let zero = [S::zero(); 3];
-    derivatives(params, x, &[(zero, zero); 3])[1]
+    derivatives(params, x, &[(zero, zero); BODIES])[1]
 }
 
 /// The acceleration-level constraint `φ̈(x, u)` along the team dynamics.
@@ -113,9 +117,9 @@ pub fn residual_from<S: Scalar>(
     params: &TeamParams,
     gains: &Baumgarte,
     x: &[S; NX],
-    acc: &[(V3<S>, V3<S>); 3],
+    acc: &[(V3<S>, V3<S>); BODIES],
 ) -> [S; NPHI] {
-    let body = |b: usize| &x[team::state_offset(b)..team::state_offset(b) + 12];
+    let body = |b: usize| &x[team::state_offset(b)..team::state_offset(b) + NX_SRB];
     let mut out = [S::zero(); NPHI];
     for i in 0..ROBOTS {
         let d = robot_derivatives(params, i, body(i), body(PAYLOAD), acc[i], acc[PAYLOAD]);

@@ -3,28 +3,33 @@
 //!
 //! Global state (36): `[x¹, x², xᴸ]`. Input per stage (34):
 //! `[f¹_FR, f¹_FL, f¹_RR, f¹_RL, λ¹ᴸ, f²_FR, f²_FL, f²_RR, f²_RL, λ²ᴸ]`.
+//!
+//! Every size follows from [`ROBOTS`]: the bodies are the robots and then the payload ([`BODIES`],
+//! [`PAYLOAD`]), the state is theirs in that order, the input the robots' in theirs.
 
 use crate::math::rotation::rotation;
 use crate::math::scalar::Scalar;
 use crate::math::vec3::{self, V3};
 use crate::model::srb::{self, SrbParams, SrbState, NX_SRB};
 
-/// Number of robots in the team.
+/// Number of robots in the team: the one constant that the team's sizes derive from.
 pub const ROBOTS: usize = 2;
+/// Bodies of the team: the robots, then the payload.
+pub const BODIES: usize = ROBOTS + 1;
 /// Legs per robot, in the order FR, FL, RR, RL.
 pub const LEGS: usize = 4;
 /// Global state dimension.
-pub const NX: usize = 3 * NX_SRB;
+pub const NX: usize = BODIES * NX_SRB;
 /// Entries of one interaction wrenches `λ = (fx, fy, fz, τx, τy)`.
 pub const NLAMBDA: usize = 5;
 /// Inputs per robot: four GRFs and its interaction wrench.
 pub const NU_ROBOT: usize = 3 * LEGS + NLAMBDA;
 /// Input dimension per stage.
 pub const NU: usize = ROBOTS * NU_ROBOT;
-/// Index of the payload among the bodies.
-pub const PAYLOAD: usize = 2;
+/// Index of the payload among the bodies (after the robots).
+pub const PAYLOAD: usize = ROBOTS;
 
-/// Offset of body `b` (0, 1 robots; 2 payload) in the global state.
+/// Offset of body `b` (robots from 0, then the payload: [`PAYLOAD`]) in the global state.
 pub const fn state_offset(body: usize) -> usize {
     NX_SRB * body
 }
@@ -123,23 +128,25 @@ pub fn payload_accelerations<S: Scalar>(params: &TeamParams, xl: &[S], u: &[S; N
     srb::accelerations(&params.payload, params.gravity, &rl, xl.omega, fl, taul)
 }
 
-/// Accelerations `(p̈, ω̇)` of all three bodies at state `x` under input `u`.
+/// Accelerations `(p̈, ω̇)` of every body at state `x` under input `u`.
 pub fn accelerations<S: Scalar>(
     params: &TeamParams,
     stance: &Stance,
     x: &[S; NX],
     u: &[S; NU],
-) -> [(V3<S>, V3<S>); 3] {
+) -> [(V3<S>, V3<S>); BODIES] {
     let body = |b: usize| &x[state_offset(b)..state_offset(b) + NX_SRB];
-    [
-        robot_accelerations(params, stance, 0, body(0), u),
-        robot_accelerations(params, stance, 1, body(1), u),
-        payload_accelerations(params, body(PAYLOAD), u),
-    ]
+    core::array::from_fn(|b| {
+        if b == PAYLOAD {
+            payload_accelerations(params, body(PAYLOAD), u)
+        } else {
+            robot_accelerations(params, stance, b, body(b), u)
+        }
+    })
 }
 
 /// `ẋ` of the team from the bodies' accelerations.
-pub fn derivative_from<S: Scalar>(x: &[S; NX], acc: &[(V3<S>, V3<S>); 3]) -> [S; NX] {
+pub fn derivative_from<S: Scalar>(x: &[S; NX], acc: &[(V3<S>, V3<S>); BODIES]) -> [S; NX] {
     let mut xdot = [S::zero(); NX];
     for (b, (a, alpha)) in acc.iter().enumerate() {
         let o = state_offset(b);

@@ -10,6 +10,7 @@ use super::stage::{self, friction_rows, planar_indices, StageRows, StageValues};
 use crate::model::barrier::BODIES;
 use crate::model::coupling::NPHI;
 use crate::model::problem::{Problem, HORIZON, MAX_OBSTACLES};
+use crate::model::srb::NX_SRB;
 use crate::model::team::{grf_offset, LEGS, NU, NX};
 
 const N: usize = HORIZON;
@@ -39,7 +40,7 @@ impl Nmpc {
             let factor = if k == N { w.terminal_factor } else { 1.0 };
             for i in 0..NX {
                 self.gx[k][i] =
-                    scale * 2.0 * factor * w.q[i % 12] * (self.it.primal.x[k][i] - problem.xref[k][i]);
+                    scale * 2.0 * factor * w.q[i % NX_SRB] * (self.it.primal.x[k][i] - problem.xref[k][i]);
             }
         }
         for k in 0..N {
@@ -88,7 +89,7 @@ impl Nmpc {
         let w = &m.weights;
         let r = w.r_diag();
         let sc = self.obj_scale;
-        let hx: [f64; NX] = core::array::from_fn(|i| sc * 2.0 * w.q[i % 12]);
+        let hx: [f64; NX] = core::array::from_fn(|i| sc * 2.0 * w.q[i % NX_SRB]);
         let hxn: [f64; NX] = core::array::from_fn(|i| hx[i] * w.terminal_factor);
         let hu: [f64; NU] = core::array::from_fn(|i| sc * 2.0 * r[i]);
         self.kkt.begin(m.friction, &hxn);

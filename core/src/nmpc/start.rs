@@ -30,7 +30,7 @@ impl Nmpc {
     /// Cold start: states at the measurement, the team's weight shared by the stance feet.
     pub(super) fn cold(&mut self, problem: &Problem) {
         let m = &problem.model;
-        let weight = m.team.gravity * (2.0 * m.team.robot.mass + m.team.payload.mass);
+        let weight = m.team.gravity * (ROBOTS as f64 * m.team.robot.mass + m.team.payload.mass);
         for k in 0..=N {
             self.it.primal.x[k] = problem.x0;
         }
