@@ -13,7 +13,8 @@ use tandem_core::control::planner::Planner;
 use tandem_core::control::reconstruct::payload_state;
 use tandem_core::model::barrier::{min_h_body, CbfParams};
 use tandem_core::model::problem::ModelParams;
-use tandem_core::model::team::{state_offset, LEGS, NX, PAYLOAD, ROBOTS};
+use tandem_core::model::srb::NX_SRB;
+use tandem_core::model::team::{state_offset, BODIES, LEGS, NX, PAYLOAD, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Options, Start};
 
 use crate::clock::Ticker;
@@ -69,7 +70,7 @@ impl NmpcLoop {
             let est: [Estimate; ROBOTS] = core::array::from_fn(|i| *self.estimates[i].read());
             let mut x = [0.0; NX];
             for (i, e) in est.iter().enumerate() {
-                x[state_offset(i)..state_offset(i) + 12].copy_from_slice(&e.x);
+                x[state_offset(i)..state_offset(i) + NX_SRB].copy_from_slice(&e.x);
             }
             payload_state(&self.model.team, &mut x);
             let problem = self.planner.problem(tick, &x);
@@ -90,7 +91,8 @@ impl NmpcLoop {
                     &grf[i],
                 )));
             }
-            let min_h: [f64; 3] = core::array::from_fn(|b| min_h_body(&self.safety, &x, b, &self.obstacles));
+            let min_h: [f64; BODIES] =
+                core::array::from_fn(|b| min_h_body(&self.safety, &x, b, &self.obstacles));
             for i in 0..ROBOTS {
                 let h = min_h[i].min(min_h[PAYLOAD]);
                 let h = if h.is_finite() || h.is_nan() { h } else { f64::NAN };

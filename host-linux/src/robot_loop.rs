@@ -20,6 +20,7 @@ use tandem_core::control::safety::{
 };
 use tandem_core::dynamics::{Model, NQ, NV};
 use tandem_core::math::vec3;
+use tandem_core::model::team::ROBOTS;
 use tandem_core::robot::{RobotDescription, LEGS, NUM_JOINTS};
 use tandem_core::wbc::{JointCommand, Wbc, WbcTargets};
 use tandem_core::wire::go2::LowState;
@@ -41,11 +42,11 @@ pub struct Estimate {
 pub struct Shared {
     pub stop: Stop,
     /// Robot `i` has stood up and settled: the NMPC may start.
-    pub ready: [AtomicBool; 2],
+    pub ready: [AtomicBool; ROBOTS],
     /// The loops leave after the stop's grace period.
     pub exit: AtomicBool,
     /// Smallest barrier value (m, `f64` bits; NaN unknown) of robot `i` and the payload, from the NMPC.
-    pub min_h: [AtomicU64; 2],
+    pub min_h: [AtomicU64; ROBOTS],
 }
 
 impl Shared {
@@ -53,9 +54,9 @@ impl Shared {
         let nan = || AtomicU64::new(f64::NAN.to_bits());
         Shared {
             stop,
-            ready: [AtomicBool::new(false), AtomicBool::new(false)],
+            ready: core::array::from_fn(|_| AtomicBool::new(false)),
             exit: AtomicBool::new(false),
-            min_h: [nan(), nan()],
+            min_h: core::array::from_fn(|_| nan()),
         }
     }
 }

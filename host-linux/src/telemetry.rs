@@ -15,7 +15,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use tandem_core::control::safety::Fault;
 use tandem_core::model::problem::HORIZON;
-use tandem_core::model::team::NX;
+use tandem_core::model::team::{BODIES, NX, ROBOTS};
 use tandem_sim::mcap::McapWriter;
 
 /// Where a robot's loop is in its start sequence.
@@ -73,13 +73,13 @@ pub struct NmpcRecord {
     pub missed: bool,
     #[serde(with = "serde_big_array")]
     pub x: [f64; NX],
-    /// The plan: CoM positions of the three bodies at every stage `0..=N`.
-    pub plan_p: [[[f64; 3]; 3]; HORIZON + 1],
+    /// The plan: CoM positions of the bodies at every stage `0..=N`.
+    pub plan_p: [[[f64; 3]; BODIES]; HORIZON + 1],
     pub solve_ms: f64,
     pub iterations: usize,
     pub status: &'static str,
     /// Smallest `h` (against `d_thr`) over the bodies' estimates and obstacles, per body.
-    pub min_h: [f64; 3],
+    pub min_h: [f64; BODIES],
 }
 
 /// What happened, once.
@@ -188,7 +188,7 @@ pub struct RobotSummary {
 /// `summary.json` of a run.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Summary {
-    pub robots: [RobotSummary; 2],
+    pub robots: [RobotSummary; ROBOTS],
     pub nmpc_ticks: u64,
     pub nmpc_deadline_misses: u64,
     pub nmpc_stalls: u64,

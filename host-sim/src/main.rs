@@ -334,7 +334,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             use std::sync::Arc;
             use tandem_sim::mujoco::bridge::{Bridge, BridgeOptions};
             anyhow::ensure!(plant == "mujoco", "--plant: the bridge runs `mujoco` only, got `{plant}`");
-            let domains: [u16; 2] = domains
+            let domains: [u16; tandem_core::model::team::ROBOTS] = domains
                 .try_into()
                 .map_err(|d: Vec<u16>| anyhow::anyhow!("--domains: expected two domains A,B, got {d:?}"))?;
             let sc = Scenario::read(&scenario)?;

@@ -24,15 +24,13 @@ use tandem_core::math::vec3::{self, M3, V3};
 use tandem_core::model::coupling::{self, Baumgarte, NPHI, NPHI_ROBOT};
 use tandem_core::model::friction::FrictionParams;
 use tandem_core::model::srb::SrbParams;
-use tandem_core::model::team::{self, Stance, TeamParams, LEGS, NLAMBDA, NU, NX, PAYLOAD, ROBOTS};
+use tandem_core::model::team::{self, Stance, TeamParams, BODIES, LEGS, NLAMBDA, NU, NX, PAYLOAD, ROBOTS};
 
 /// GRFs per robot and leg (FR, FL, RR, RL), world frame (N).
 pub type Grfs = [[[f64; 3]; LEGS]; ROBOTS];
-/// World forces on the CoMs of robot 1, robot 2 and the payload (N).
+/// World forces on the bodies' CoMs, robots then payload (N).
 pub type Pushes = [[f64; 3]; BODIES];
 
-/// Bodies of the team: robot 1, robot 2, payload.
-const BODIES: usize = 3;
 /// Interaction-wrench entries of the team, robot by robot.
 const NL: usize = ROBOTS * NLAMBDA;
 /// Velocity coordinates `(ṗ, ω)` per body, stacked; also the coordinates `(δp, δψ)` of a pose correction.

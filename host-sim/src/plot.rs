@@ -18,6 +18,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+use tandem_core::model::team::{BODIES, PAYLOAD, ROBOTS};
 
 /// The family the embedded font is registered under; every text style names it.
 const FONT: &str = "sans-serif";
@@ -72,7 +73,7 @@ const CYAN: RGBColor = RGBColor(23, 190, 207);
 /// Series colours of the rate plots, in order.
 const CYCLE: [RGBColor; 10] = [BLUE, ORANGE, GREEN, RED, PURPLE, BROWN, PINK, GREY, OLIVE, CYAN];
 /// One colour per body, in [`crate::record::BODY_NAMES`] order, the same in every figure.
-const BODY_COLORS: [RGBColor; 3] = [BLUE, ORANGE, GREEN];
+const BODY_COLORS: [RGBColor; BODIES] = [BLUE, ORANGE, GREEN];
 /// One colour per leg (FR, FL, RR, RL), chosen apart from the body colours.
 const LEG_COLORS: [RGBColor; 4] = [RED, PURPLE, BROWN, CYAN];
 /// One colour per wrench component (fx, fy, fz / τx, τy).
@@ -95,7 +96,7 @@ const START_STYLE: ShapeStyle = style(0, 0, 0, 1.0, true, 1);
 const GOAL_STYLE: ShapeStyle = style(214, 39, 40, 1.0, false, 4);
 
 /// Names of bodies and legs as the figures print them.
-const BODY_LABELS: [&str; 3] = ["robot 1", "robot 2", "payload"];
+const BODY_LABELS: [&str; BODIES] = ["robot 1", "robot 2", "payload"];
 const LEG_LABELS: [&str; 4] = ["FR", "FL", "RR", "RL"];
 
 /// A 2-D chart in metres, seconds or whatever the panel's units are.
@@ -349,7 +350,7 @@ impl Figure for FullOrderFigure<'_> {
         let heights = Panel {
             caption: "trunk height".into(),
             y_desc: "z (m)".into(),
-            curves: (0..2)
+            curves: (0..ROBOTS)
                 .map(|i| Curve::solid(BODY_LABELS[i], BODY_COLORS[i], 2, trunk(i)))
                 .collect(),
             zero_line: false,
@@ -400,8 +401,8 @@ impl Figure for YawFigure<'_> {
             caption: "payload yaw (thick) against its reference (dashed), robot yaws (thin)".into(),
             y_desc: "yaw ψ (deg)".into(),
             curves: vec![
-                Curve::solid("payload", GREEN, 5, yaw(&|s| s.x[2][5])),
-                Curve::dashed("payload reference", BLACK, 2, yaw(&|s| s.x_ref[2][5])),
+                Curve::solid("payload", GREEN, 5, yaw(&|s| s.x[PAYLOAD][5])),
+                Curve::dashed("payload reference", BLACK, 2, yaw(&|s| s.x_ref[PAYLOAD][5])),
                 Curve::solid("robot 1", BLUE, 2, yaw(&|s| s.x[0][5])),
                 Curve::solid("robot 2", ORANGE, 2, yaw(&|s| s.x[1][5])),
             ],
@@ -484,7 +485,7 @@ impl Figure for BarrierFigure<'_> {
         let obstacles = run.steps.iter().map(|s| s.h.len()).max().unwrap_or(0);
         let h = |o: usize, b: usize| run.series(|s| s.h.get(o).map_or(f64::NAN, |hb| hb[b]));
         let mut curves = Vec::new();
-        for b in 0..3 {
+        for b in 0..BODIES {
             for o in 0..obstacles {
                 let curve = Curve::solid(BODY_LABELS[b], BODY_COLORS[b], 2, h(o, b));
                 curves.push(Curve {
@@ -514,7 +515,7 @@ fn barrier_caption(steps: &[StepRecord], obstacles: usize) -> String {
         .flat_map(|s| {
             s.h.iter()
                 .enumerate()
-                .flat_map(move |(o, hb)| (0..3).map(move |b| (hb[b], o, b, s.t)))
+                .flat_map(move |(o, hb)| (0..BODIES).map(move |b| (hb[b], o, b, s.t)))
         })
         .filter(|(h, ..)| h.is_finite())
         .min_by(|a, b| a.0.total_cmp(&b.0));
@@ -897,7 +898,7 @@ impl Figure for LayoutFigure<'_> {
     {
         let Run { header, steps } = self.0;
         let area = titled(root, &self.0.title("CoM paths in the xy-plane"))?;
-        let paths: Vec<Curve> = (0..3)
+        let paths: Vec<Curve> = (0..BODIES)
             .map(|b| {
                 Curve::solid(
                     BODY_LABELS[b],
@@ -979,7 +980,10 @@ fn layout_legend(
 
 /// The region the layout must show: every finite CoM, every safe set, start and goal, with some air.
 fn layout_bounds(header: &RunHeader, steps: &[StepRecord]) -> (Range<f64>, Range<f64>) {
-    let mut points: Vec<(f64, f64)> = steps.iter().flat_map(|s| (0..3).map(move |b| xy(s, b))).collect();
+    let mut points: Vec<(f64, f64)> = steps
+        .iter()
+        .flat_map(|s| (0..BODIES).map(move |b| xy(s, b)))
+        .collect();
     for o in &header.obstacles {
         let r = o.radius.max(header.d_thr);
         points.extend([(o.xy[0] - r, o.xy[1] - r), (o.xy[0] + r, o.xy[1] + r)]);
@@ -1082,10 +1086,12 @@ fn circle(c: (f64, f64), r: f64) -> Vec<(f64, f64)> {
 }
 
 /// The rigid bar robot 1 – payload – robot 2 about every [`BAR_PERIOD`], where all three CoMs are known.
-fn bars(steps: &[StepRecord]) -> Vec<[(f64, f64); 3]> {
+/// Two robots: the bar is the line through them and the payload between.
+fn bars(steps: &[StepRecord]) -> Vec<[(f64, f64); BODIES]> {
+    const _: () = assert!(ROBOTS == 2);
     bar_indices(steps, BAR_PERIOD)
         .into_iter()
-        .map(|k| [xy(&steps[k], 0), xy(&steps[k], 2), xy(&steps[k], 1)])
+        .map(|k| [xy(&steps[k], 0), xy(&steps[k], PAYLOAD), xy(&steps[k], 1)])
         .filter(|bar| bar.iter().all(|p| p.0.is_finite() && p.1.is_finite()))
         .collect()
 }
@@ -1112,7 +1118,10 @@ fn bar_indices(steps: &[StepRecord], period: f64) -> Vec<usize> {
 }
 
 /// The bars as black lines with the three CoMs dotted.
-fn draw_bars<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>, bars: &[[(f64, f64); 3]]) -> Result<()>
+fn draw_bars<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    bars: &[[(f64, f64); BODIES]],
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {

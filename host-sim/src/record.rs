@@ -6,9 +6,12 @@ use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, BufWriter, Write};
 use std::path::Path;
+use tandem_core::model::srb::NX_SRB;
+use tandem_core::model::team::{BODIES, NLAMBDA, ROBOTS};
 
-/// Bodies in state order, as scenario files and summaries name them.
-pub const BODY_NAMES: [&str; 3] = ["robot1", "robot2", "payload"];
+/// Bodies in state order, as scenario files and summaries name them (a team of another size names its
+/// bodies here).
+pub const BODY_NAMES: [&str; BODIES] = ["robot1", "robot2", "payload"];
 
 /// The first line of a run log: what the plots draw besides the time series.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -49,23 +52,23 @@ pub struct StepRecord {
     /// Time of the tick (s).
     pub t: f64,
     /// True plant state at the tick: per body `[p(3), θ(3), ṗ(3), ω(3)]` (FORMULATION.md order).
-    pub x: [[f64; 12]; 3],
+    pub x: [[f64; NX_SRB]; BODIES],
     /// The state handed to the NMPC (noise, reconstructed payload).
-    pub x_meas: [[f64; 12]; 3],
+    pub x_meas: [[f64; NX_SRB]; BODIES],
     /// The reference of stage 0 for each body.
-    pub x_ref: [[f64; 12]; 3],
+    pub x_ref: [[f64; NX_SRB]; BODIES],
     /// Planned CoM positions of each body over the horizon (stages 0..N), for drawing the plan.
-    pub plan_p: Vec<[[f64; 3]; 3]>,
+    pub plan_p: Vec<[[f64; 3]; BODIES]>,
     /// The GRFs applied over this tick (after clipping to the friction cone), per robot and leg (N).
-    pub grf: [[[f64; 3]; 4]; 2],
+    pub grf: [[[f64; 3]; 4]; ROBOTS],
     /// Stance flags per robot and leg over this tick.
-    pub contact: [[bool; 4]; 2],
+    pub contact: [[bool; 4]; ROBOTS],
     /// The NMPC's first interaction wrench per robot, `(fx, fy, fz, τx, τy)`.
-    pub lambda: [[f64; 5]; 2],
+    pub lambda: [[f64; NLAMBDA]; ROBOTS],
     /// The plant's own mount constraint wrench per robot, averaged over the tick, same layout.
-    pub lambda_plant: [[f64; 5]; 2],
+    pub lambda_plant: [[f64; NLAMBDA]; ROBOTS],
     /// `h` of every body against every obstacle at the tick (true state): `h[obstacle][body]` (m).
-    pub h: Vec<[f64; 3]>,
+    pub h: Vec<[f64; BODIES]>,
     /// Wall time of the NMPC solve (ms).
     pub solve_ms: f64,
     pub iterations: usize,
@@ -77,10 +80,10 @@ pub struct StepRecord {
     pub mount_error: f64,
     /// Full-order plants: trunk (base) height of each robot at the end of the tick (m).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub trunk_z: Option<[f64; 2]>,
+    pub trunk_z: Option<[f64; ROBOTS]>,
     /// Full-order plants: the largest |torque| of each joint over the tick, per robot (N m).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub tau_max: Option<[[f64; 12]; 2]>,
+    pub tau_max: Option<[[f64; 12]; ROBOTS]>,
 }
 
 /// Writes a log: the header on the first line, then one record per line.

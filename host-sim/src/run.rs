@@ -19,7 +19,8 @@ use tandem_core::control::planner::{nominal_feet, stand_height, team_pose, Line,
 use tandem_core::control::reconstruct::payload_state;
 use tandem_core::model::barrier::{h_body, CbfParams};
 use tandem_core::model::problem::{Problem, Trajectory};
-use tandem_core::model::team::{lambda_offset, state_offset, NX, PAYLOAD, ROBOTS};
+use tandem_core::model::srb::NX_SRB;
+use tandem_core::model::team::{lambda_offset, state_offset, BODIES, NX, PAYLOAD, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Options, Start};
 
 /// The NMPC's sample time (s): the paper's 60 Hz.
@@ -27,13 +28,15 @@ pub const TS: f64 = 1.0 / 60.0;
 /// A run reaches its goal when the payload ends this close to it (m).
 pub const GOAL_TOLERANCE_M: f64 = 0.15;
 
-/// Per-body values in summary files.
+/// Per-body values in summary files, named as the summary spells them: a field per body of a two-robot
+/// team.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct PerBody {
     pub robot1: Option<f64>,
     pub robot2: Option<f64>,
     pub payload: Option<f64>,
 }
+const _: () = assert!(ROBOTS == 2);
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Iterations {
@@ -213,7 +216,7 @@ pub fn run_on(
     }));
     let mut rng = Rng::new(scenario.seed);
     let push = |t: f64| {
-        let mut f = [[0.0; 3]; 3];
+        let mut f = [[0.0; 3]; BODIES];
         for p in scenario.pushes.iter().filter(|p| t >= p.t0 && t < p.t1) {
             for c in 0..3 {
                 f[p.body.index()][c] += p.force[c];
@@ -394,7 +397,7 @@ fn measure(
     let n = &scenario.plant.noise;
     let sigma = [n.position_m, n.angle_rad, n.velocity_mps, n.rate_radps];
     let mut m = *x;
-    let noisy = if scenario.measure_payload { 3 } else { ROBOTS };
+    let noisy = if scenario.measure_payload { BODIES } else { ROBOTS };
     for b in 0..noisy {
         for (block, s) in sigma.iter().enumerate() {
             if *s > 0.0 {
@@ -410,7 +413,7 @@ fn measure(
     m
 }
 
-fn bodies(x: &[f64; NX]) -> [[f64; 12]; 3] {
+fn bodies(x: &[f64; NX]) -> [[f64; NX_SRB]; BODIES] {
     core::array::from_fn(|b| core::array::from_fn(|c| x[state_offset(b) + c]))
 }
 
@@ -421,7 +424,7 @@ fn summarize(
     start_inside_margin: Vec<String>,
     wall_s: f64,
 ) -> Summary {
-    let mut min_body = [None::<f64>; 3];
+    let mut min_body = [None::<f64>; BODIES];
     let mut negative_ticks = 0;
     let mut stretch = 0;
     let mut longest = 0;
@@ -437,7 +440,7 @@ fn summarize(
         negative_ticks += usize::from(negative);
         stretch = if negative { stretch + 1 } else { 0 };
         longest = longest.max(stretch);
-        for b in 0..3 {
+        for b in 0..BODIES {
             for c in 6..8 {
                 vel_sq += (s.x[b][c] - s.x_ref[b][c]).powi(2);
             }
@@ -456,13 +459,13 @@ fn summarize(
         min_h_per_body: PerBody {
             robot1: min_body[0],
             robot2: min_body[1],
-            payload: min_body[2],
+            payload: min_body[PAYLOAD],
         },
         time_h_negative_s: negative_ticks as f64 * TS,
         longest_h_negative_s: longest as f64 * TS,
         start_inside_margin,
         max_mount_error_m: steps.iter().map(|s| s.mount_error).fold(0.0, f64::max),
-        velocity_rmse_mps: (vel_sq / (3.0 * n)).sqrt(),
+        velocity_rmse_mps: (vel_sq / (BODIES as f64 * n)).sqrt(),
         solve_ms: stats(&mut times),
         iterations: Iterations {
             mean: steps.iter().map(|s| s.iterations as f64).sum::<f64>() / n,

@@ -58,7 +58,7 @@ use serde_json::{json, Value};
 use tandem_core::math::rotation::zyx_angles;
 use tandem_core::math::vec3;
 use tandem_core::model::barrier::{min_h_body, CbfParams};
-use tandem_core::model::team::ROBOTS;
+use tandem_core::model::team::{state_offset, BODIES, NX, PAYLOAD, ROBOTS};
 use tandem_core::robot::{LEGS, NUM_JOINTS};
 use tandem_core::wire::go2::{
     LowCmd, LowState, MotorCmd, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F, VEL_STOP_F,
@@ -348,7 +348,7 @@ impl Bridge {
             publish_every: every(PUBLISH_PERIOD_S),
             log_every: every(LOG_PERIOD_S),
             second: every(1.0),
-            payload_start: [x[24], x[25]],
+            payload_start: payload_xy(&x),
             min_h: None,
             min_h_after_command: None,
             stalls: Stalls::default(),
@@ -535,8 +535,8 @@ impl Bridge {
     }
 
     /// The smallest `h` over bodies and obstacles of the team state `x`.
-    fn h_now(&self, x: &[f64; 36]) -> Option<f64> {
-        let h = (0..3)
+    fn h_now(&self, x: &[f64; NX]) -> Option<f64> {
+        let h = (0..BODIES)
             .map(|b| min_h_body(&self.cbf, x, b, &self.obstacles))
             .fold(f64::INFINITY, f64::min);
         (!self.obstacles.is_empty()).then_some(h)
@@ -551,10 +551,10 @@ impl Bridge {
         }
         if self.step % self.log_every == 0 {
             let x = self.sim.team_srb_state();
-            let trunk_z = [0, 1].map(|i| self.sim.robot_state(i).base.pos[2]);
+            let trunk_z: [f64; ROBOTS] = core::array::from_fn(|i| self.sim.robot_state(i).base.pos[2]);
             self.line(
                 &json!({"event": "state", "t": self.time(), "mono_ns": monotonic_ns(),
-                "payload_xy": [x[24], x[25]], "trunk_z": trunk_z, "min_h": self.h_now(&x)}),
+                "payload_xy": payload_xy(&x), "trunk_z": trunk_z, "min_h": self.h_now(&x)}),
             )?;
         }
         if self.step % self.second == 0 && self.step > 0 {
@@ -565,8 +565,8 @@ impl Bridge {
                 eprintln!(
                     "bridge: t {:.1} s  payload ({:.3}, {:.3}) m  commands {a} / {b}  stalls {}",
                     self.time(),
-                    x[24],
-                    x[25],
+                    payload_xy(&x)[0],
+                    payload_xy(&x)[1],
                     self.stalls.count
                 );
             }
@@ -672,7 +672,7 @@ impl Bridge {
 
     fn finish(&mut self, ended_by: EndedBy, wall_s: f64) -> Result<BridgeSummary> {
         let x = self.sim.team_srb_state();
-        let end = [x[24], x[25]];
+        let end = payload_xy(&x);
         let start = self.payload_start;
         let dir = [self.goal[0] - start[0], self.goal[1] - start[1]];
         let len = dir[0].hypot(dir[1]);
@@ -753,6 +753,12 @@ fn min_opt(a: Option<f64>, b: Option<f64>) -> Option<f64> {
         (Some(a), Some(b)) => Some(a.min(b)),
         (a, b) => a.or(b),
     }
+}
+
+/// The payload's CoM position in the plane from the team state.
+fn payload_xy(x: &[f64; NX]) -> [f64; 2] {
+    let o = state_offset(PAYLOAD);
+    [x[o], x[o + 1]]
 }
 
 #[cfg(test)]

@@ -15,7 +15,7 @@ use tandem_core::control::follow::{PlanFollower, RobotPlan};
 use tandem_core::dynamics::{NQ, NV};
 use tandem_core::math::vec3;
 use tandem_core::model::friction::FrictionParams;
-use tandem_core::model::team::{NX, ROBOTS};
+use tandem_core::model::team::{NX, PAYLOAD, ROBOTS};
 use tandem_core::robot::{RobotDescription, NUM_JOINTS};
 use tandem_core::wbc::{JointCommand, Wbc, WbcGains};
 
@@ -153,7 +153,7 @@ impl TeamPlant for MujocoPlant {
             for i in 0..ROBOTS {
                 self.sim.set_robot_wrench(i, f[i], [0.0; 3]);
             }
-            self.sim.set_payload_wrench(f[2], [0.0; 3]);
+            self.sim.set_payload_wrench(f[PAYLOAD], [0.0; 3]);
             self.sim.step();
             steps += 1;
             for i in 0..ROBOTS {

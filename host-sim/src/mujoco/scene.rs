@@ -60,7 +60,8 @@
 use core::fmt::Write;
 
 use tandem_core::math::vec3;
-use tandem_core::robot::{Inertial, Leg, RobotDescription, LEGS};
+use tandem_core::model::team::ROBOTS;
+use tandem_core::robot::{Inertial, Leg, RobotDescription, LEGS, NUM_JOINTS};
 
 /// Everything the scene is made of. [`Default`] is the default scenario's team: two Go2s, the 5 kg
 /// payload of FORMULATION.md's example with mounts ±0.5 m along x and the robots' mounts 0.1 m above
@@ -77,7 +78,7 @@ pub struct SceneParams {
     pub payload_inertia: [f64; 3],
     /// Payload's mount points for robot 1 (front) and robot 2 (rear), payload body frame, relative to its
     /// CoM (`m_Li`), m. Their z coordinates must agree (both robots stand on the same floor).
-    pub payload_mounts: [[f64; 3]; 2],
+    pub payload_mounts: [[f64; 3]; ROBOTS],
     /// Initial payload CoM position in the plane (world x, y), m.
     pub payload_xy: [f64; 2],
     /// Initial yaw of the payload and of both robots, rad.
@@ -191,7 +192,7 @@ pub mod names {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct InitialPoses {
     /// Base (trunk frame) origin of each robot, world, m.
-    pub base_pos: [[f64; 3]; 2],
+    pub base_pos: [[f64; 3]; ROBOTS],
     /// Payload CoM (= `payload` frame origin), world, m.
     pub payload_pos: [f64; 3],
     /// Orientation of every body (yaw only), quaternion w, x, y, z.
@@ -220,6 +221,8 @@ impl SceneParams {
         if !(finite(&self.payload_inertia) && self.payload_inertia.iter().all(|&i| i > 0.0)) {
             return bad("payload_inertia must be positive");
         }
+        // Two robots: the checks and the payload slab (`write_payload`) span a front and a rear mount.
+        const _: () = assert!(ROBOTS == 2);
         let m = &self.payload_mounts;
         if !(finite(&m[0]) && finite(&m[1]) && finite(&self.robot_mount) && finite(&self.payload_xy)) {
             return bad("mounts and payload_xy must be finite");
@@ -273,8 +276,8 @@ impl SceneParams {
     /// The keyframe's `qpos` in the scene's order (see the module docs).
     pub fn home_qpos(&self) -> Vec<f64> {
         let p = self.initial_poses();
-        let mut q = Vec::with_capacity(2 * 19 + 7);
-        for i in 0..2 {
+        let mut q = Vec::with_capacity(ROBOTS * 19 + 7);
+        for i in 0..ROBOTS {
             q.extend_from_slice(&p.base_pos[i]);
             q.extend_from_slice(&p.quat);
             for leg in LEGS {
@@ -341,7 +344,7 @@ impl SceneParams {
              rgba=\"0.8 0.8 0.8 1\"/>",
             names::FLOOR
         )?;
-        for i in 0..2 {
+        for i in 0..ROBOTS {
             self.write_robot(x, i, poses.base_pos[i], poses.quat)?;
         }
         self.write_payload(x, poses.payload_pos, poses.quat)?;
@@ -350,7 +353,7 @@ impl SceneParams {
         writeln!(x, "  <equality>")?;
         let mount = self.mount_base();
         let axis_point = vec3::add(mount, [0.0, 0.0, self.mount_axis_length]);
-        for i in 0..2 {
+        for i in 0..ROBOTS {
             for (name, anchor) in [(names::mount(i), mount), (names::mount_axis(i), axis_point)] {
                 writeln!(
                     x,
@@ -367,7 +370,7 @@ impl SceneParams {
         writeln!(x, "  </equality>")?;
 
         writeln!(x, "  <actuator>")?;
-        for i in 0..2 {
+        for i in 0..ROBOTS {
             for leg in LEGS {
                 for (j, spec) in self.robot.leg(leg).joints.iter().enumerate() {
                     writeln!(
@@ -390,7 +393,7 @@ impl SceneParams {
             "    <key name=\"{}\" qpos=\"{}\" ctrl=\"{}\"/>",
             names::HOME_KEY,
             qpos.join(" "),
-            vec!["0"; 24].join(" ")
+            vec!["0"; ROBOTS * NUM_JOINTS].join(" ")
         )?;
         writeln!(x, "  </keyframe>")?;
         writeln!(x, "</mujoco>")
@@ -591,7 +594,7 @@ mod tests {
         let poses = p.initial_poses();
         let (s, c) = p.payload_yaw.sin_cos();
         let rz = |v: [f64; 3]| [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]];
-        for i in 0..2 {
+        for i in 0..ROBOTS {
             let robot = vec3::add(poses.base_pos[i], rz(p.mount_base()));
             let payload = vec3::add(poses.payload_pos, rz(p.payload_mounts[i]));
             for k in 0..3 {

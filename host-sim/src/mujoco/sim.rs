@@ -28,6 +28,8 @@ use mujoco_rs::wrappers::mj_model::MjtObjBase;
 use super::scene::{names, SceneError, SceneParams};
 use tandem_core::math::rotation::zyx_angles;
 use tandem_core::math::vec3;
+use tandem_core::model::srb::NX_SRB;
+use tandem_core::model::team::{state_offset, NX, PAYLOAD, ROBOTS};
 use tandem_core::robot::{LEGS, NUM_JOINTS};
 
 /// Why the simulator could not be made.
@@ -108,7 +110,7 @@ pub struct TeamSim {
     data: MjData<Box<MjModel>>,
     params: SceneParams,
     com_base: [f64; 3],
-    robots: [RobotIds; 2],
+    robots: [RobotIds; ROBOTS],
     payload: FreeBody,
     floor: usize,
     key: usize,
@@ -142,8 +144,8 @@ impl TeamSim {
                 dof,
             })
         };
-        let mut robots = Vec::with_capacity(2);
-        for i in 0..2 {
+        let mut robots = Vec::with_capacity(ROBOTS);
+        for i in 0..ROBOTS {
             let root = free(&names::base(i), &names::root(i))?;
             let mut bodies = vec![root.body];
             let mut joint_qpos = [0; NUM_JOINTS];
@@ -174,7 +176,7 @@ impl TeamSim {
         let payload = free(names::PAYLOAD, names::PAYLOAD_ROOT)?;
         let floor = id(MjtObjBase::mjOBJ_GEOM, names::FLOOR)?;
         let key = id(MjtObjBase::mjOBJ_KEY, names::HOME_KEY)?;
-        let robots: [RobotIds; 2] = robots
+        let robots: [RobotIds; ROBOTS] = robots
             .try_into()
             .map_err(|_| SimError::Missing("robots".into()))?;
 
@@ -253,10 +255,11 @@ impl TeamSim {
         }
     }
 
-    /// Sets all 24 joint torques, robot 1 then robot 2, each in SDK order, N m.
-    pub fn set_all_torques(&mut self, tau: &[[f64; NUM_JOINTS]; 2]) {
-        self.set_torques(0, &tau[0]);
-        self.set_torques(1, &tau[1]);
+    /// Sets every robot's joint torques, robot by robot, each in SDK order, N m.
+    pub fn set_all_torques(&mut self, tau: &[[f64; NUM_JOINTS]; ROBOTS]) {
+        for (i, t) in tau.iter().enumerate() {
+            self.set_torques(i, t);
+        }
     }
 
     /// Applies (and holds until changed) a force and a torque, both world axes, at robot `robot`'s trunk
@@ -330,12 +333,13 @@ impl TeamSim {
         srb_state(&b, b.pos, b.lin_vel)
     }
 
-    /// All three SRB states in FORMULATION.md's order: robot 1, robot 2, payload.
-    pub fn team_srb_state(&self) -> [f64; 36] {
-        let mut x = [0.0; 36];
-        x[..12].copy_from_slice(&self.robot_srb_state(0));
-        x[12..24].copy_from_slice(&self.robot_srb_state(1));
-        x[24..].copy_from_slice(&self.payload_srb_state());
+    /// Every body's SRB state in FORMULATION.md's order: the robots, then the payload.
+    pub fn team_srb_state(&self) -> [f64; NX] {
+        let mut x = [0.0; NX];
+        for i in 0..ROBOTS {
+            x[state_offset(i)..state_offset(i) + NX_SRB].copy_from_slice(&self.robot_srb_state(i));
+        }
+        x[state_offset(PAYLOAD)..].copy_from_slice(&self.payload_srb_state());
         x
     }
 
