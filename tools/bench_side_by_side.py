@@ -8,7 +8,7 @@ Run from the repository root::
         [--ipopt-threads 1] [--ipopt-warm-primal-only]
 
 Default instances: ``host-sim/tests/data/standstill.json`` and the four criterion bench instances
-``core/benches/data/random_00{0..3}.json`` (``tools/make_instances.py --count 4 --seed 3``).
+``tests/benches/data/random_00{0..3}.json`` (``tools/make_instances.py --count 4 --seed 3``).
 
 Per instance, two modes; in each, the two solvers one after the other (never concurrently), each
 ``--repeats`` times from the same start, timed inside the solver process:
@@ -23,7 +23,7 @@ Per instance, two modes; in each, the two solvers one after the other (never con
     measurement).  Both solvers start from this same shifted primal.
     tandem: ``--warm`` with it.  tandem's ``--warm`` uses the primal only: its duals and slacks
     are re-initialized (``Nmpc::set_trajectory``; the closed-loop ``Start::Shifted``, which keeps
-    the shifted duals too, is measured by ``cargo bench -p tandem-core --bench nmpc``, group warm*).
+    the shifted duals too, is measured by ``cargo bench -p tandem-tests --bench nmpc``, group warm*).
     IPOPT: ``--warm`` with the same primal plus IPOPT's own multipliers from its cold solve,
     shifted the same way (``shift_multipliers``), which switches on IPOPT's warm-start options
     (``warm_start_init_point``, ``mu_init 1e-6``, bound pushes 1e-9; see ipopt_reference.py).
@@ -52,10 +52,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.normpath(os.path.join(HERE, ".."))
 DEFAULT_INSTANCES = [
     "host-sim/tests/data/standstill.json",
-    "core/benches/data/random_000.json",
-    "core/benches/data/random_001.json",
-    "core/benches/data/random_002.json",
-    "core/benches/data/random_003.json",
+    "tests/benches/data/random_000.json",
+    "tests/benches/data/random_001.json",
+    "tests/benches/data/random_002.json",
+    "tests/benches/data/random_003.json",
 ]
 TOL = 1e-8
 TANDEM_MAX_ITER = 100

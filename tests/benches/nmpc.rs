@@ -1,7 +1,7 @@
 //! Criterion benchmarks of the NMPC solve on fixed instances.
 //!
 //! Instances: the shipped `host-sim/tests/data/standstill.json` and four random ones checked in under
-//! `benches/data/` (`tools/make_instances.py --out core/benches/data --count 4 --seed 3`).
+//! `benches/data/` (`tools/make_instances.py --out tests/benches/data --count 4 --seed 3`).
 //!
 //! Groups, one benchmark per instance:
 //! - `cold/<instance>`: `solve(&p, Start::Cold)` with the default options (10 iterations at most, as the
@@ -16,7 +16,7 @@
 //! After the criterion runs, one table lists the status, iterations and cost that each case took (solved
 //! once more, outside any timing).
 //!
-//! Run: `cargo bench -p tandem-core --bench nmpc` (criterion's filters work: `... -- warm/`).
+//! Run: `cargo bench -p tandem-tests --bench nmpc` (criterion's filters work: `... -- warm/`).
 
 use criterion::{BatchSize, Criterion, SamplingMode};
 use std::hint::black_box;
