@@ -8,7 +8,7 @@ use std::net::Ipv4Addr;
 use std::path::{Path, PathBuf};
 use tandem_core::control::safety::SafetyLimits;
 use tandem_core::wbc::WbcGains;
-use tandem_sim::scenario::{RobotName, Scenario};
+use tandem_mission::scenario::{RobotName, Scenario};
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]

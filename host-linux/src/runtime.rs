@@ -11,14 +11,11 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 use tandem_core::control::follow::PlanFollower;
-use tandem_core::control::planner::stand_height;
-use tandem_core::model::barrier::CbfParams;
 use tandem_core::model::team::{state_offset, ROBOTS};
-use tandem_core::nmpc::Options;
 use tandem_core::wbc::Wbc;
 use tandem_dds::rpc::{Mode, MotionSwitcherClient};
 use tandem_dds::DomainParticipant;
-use tandem_sim::run::{planner, robot, start_pose, TS};
+use tandem_mission::setup::{Setup, TS};
 
 use crate::config::{interface_address, Loaded};
 use crate::nmpc_loop::NmpcLoop;
@@ -33,11 +30,11 @@ const GRACE: Duration = Duration::from_millis(500);
 /// telemetry into `out`.
 pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary> {
     let (config, scenario) = (&loaded.config, &loaded.scenario);
-    let (desc, srb) = robot(scenario)?;
-    let mut model = scenario.controller_model(srb.params, TS)?;
+    let mut setup = Setup::new(scenario)?;
     // The NMPC's barrier rows keep the estimated bodies clear by the estimate's error on top.
-    model.cbf.d_thr += config.safety.estimation_margin_m;
-    let x_start = start_pose(scenario, &model.team, stand_height(&desc, &srb));
+    setup.model.cbf.d_thr += config.safety.estimation_margin_m;
+    let (desc, model) = (setup.desc, setup.model);
+    let x_start = setup.start_pose(&model.team);
     let stop = Stop::default();
     stop.install()
         .context("installing the SIGINT and keyboard stops")?;
@@ -110,7 +107,7 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
                     stand_up_kd: config.runtime.stand_up_kd,
                     settle_s: config.runtime.settle_s,
                     connect_timeout_s: config.runtime.connect_timeout_s,
-                    settle_mass: srb.params.mass + 0.5 * model.team.payload.mass,
+                    settle_mass: setup.srb.params.mass + 0.5 * model.team.payload.mass,
                 },
                 period,
                 start,
@@ -135,16 +132,9 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
     }
     let nmpc = NmpcLoop {
         model,
-        planner: planner(scenario, model)?,
-        options: Options {
-            max_iter: scenario.controller.max_iter,
-            tol: scenario.controller.tol,
-            ..Options::default()
-        },
-        safety: CbfParams {
-            d_thr: scenario.d_thr,
-            ..model.cbf
-        },
+        planner: setup.planner(),
+        options: setup.options(),
+        safety: setup.safety(),
         obstacles: scenario.obstacles.iter().map(|o| o.xy).collect(),
         shared: shared.clone(),
         sink: sink.clone(),

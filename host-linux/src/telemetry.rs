@@ -16,7 +16,7 @@ use std::sync::Arc;
 use tandem_core::control::safety::Fault;
 use tandem_core::model::problem::HORIZON;
 use tandem_core::model::team::{BODIES, NX, ROBOTS};
-use tandem_sim::mcap::McapWriter;
+use tandem_mission::mcap::McapWriter;
 
 /// Where a robot's loop is in its start sequence.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]

@@ -7,12 +7,12 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tandem_core::model::eval::evaluate;
 use tandem_core::nmpc::{IterationLog, Nmpc, Options};
+use tandem_mission::instance::load_problem;
+use tandem_mission::scenario::Scenario;
+use tandem_mission::solution::ResultFile;
 use tandem_sim::evaluate::EvalReport;
-use tandem_sim::instance::load_problem;
 use tandem_sim::record::read_log;
 use tandem_sim::run::write_outputs;
-use tandem_sim::scenario::Scenario;
-use tandem_sim::solution::ResultFile;
 use tandem_sim::solve::{closed_loop, result_file, solve_repeated, StartFrom};
 use tandem_sim::sweep::{self, default_noise, SweepConfig};
 

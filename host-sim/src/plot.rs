@@ -72,7 +72,7 @@ const OLIVE: RGBColor = RGBColor(188, 189, 34);
 const CYAN: RGBColor = RGBColor(23, 190, 207);
 /// Series colours of the rate plots, in order.
 const CYCLE: [RGBColor; 10] = [BLUE, ORANGE, GREEN, RED, PURPLE, BROWN, PINK, GREY, OLIVE, CYAN];
-/// One colour per body, in [`crate::record::BODY_NAMES`] order, the same in every figure.
+/// One colour per body, in [`BODY_NAMES`](tandem_mission::scenario::BODY_NAMES) order, the same in every figure.
 const BODY_COLORS: [RGBColor; BODIES] = [BLUE, ORANGE, GREEN];
 /// One colour per leg (FR, FL, RR, RL), chosen apart from the body colours.
 const LEG_COLORS: [RGBColor; 4] = [RED, PURPLE, BROWN, CYAN];

@@ -9,10 +9,6 @@ use std::path::Path;
 use tandem_core::model::srb::NX_SRB;
 use tandem_core::model::team::{BODIES, NLAMBDA, ROBOTS};
 
-/// Bodies in state order, as scenario files and summaries name them (a team of another size names its
-/// bodies here).
-pub const BODY_NAMES: [&str; BODIES] = ["robot1", "robot2", "payload"];
-
 /// The first line of a run log: what the plots draw besides the time series.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct RunHeader {
@@ -40,13 +36,13 @@ pub struct ObstacleInfo {
 pub struct PushWindow {
     pub t0: f64,
     pub t1: f64,
-    /// One of [`BODY_NAMES`].
+    /// One of [`BODY_NAMES`](tandem_mission::scenario::BODY_NAMES).
     pub body: String,
     /// World-frame force (N).
     pub force: [f64; 3],
 }
 
-/// One NMPC tick. Per-body arrays are in [`BODY_NAMES`] order; legs in FR, FL, RR, RL order.
+/// One NMPC tick. Per-body arrays are in [`BODY_NAMES`](tandem_mission::scenario::BODY_NAMES) order; legs in FR, FL, RR, RL order.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct StepRecord {
     /// Time of the tick (s).

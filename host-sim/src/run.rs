@@ -4,9 +4,7 @@
 
 use crate::noise::Rng;
 use crate::plant::{Grfs, Plant, PlantParams, Pushes, TickReport};
-use crate::record::{write_log, ObstacleInfo, PushWindow, RunHeader, StepRecord, BODY_NAMES};
-use crate::scenario::{dist, Scenario};
-use crate::solution::SolveMs;
+use crate::record::{write_log, ObstacleInfo, PushWindow, RunHeader, StepRecord};
 use crate::solve::stats;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -14,17 +12,17 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tandem_core::control::follow::hold_grfs;
-use tandem_core::control::gait::{Footholds, Trot};
-use tandem_core::control::planner::{nominal_feet, stand_height, team_pose, Line, Planner};
+use tandem_core::control::planner::Planner;
 use tandem_core::control::reconstruct::payload_state;
-use tandem_core::model::barrier::{h_body, CbfParams};
+use tandem_core::model::barrier::h_body;
 use tandem_core::model::problem::{Problem, Trajectory};
 use tandem_core::model::srb::NX_SRB;
 use tandem_core::model::team::{lambda_offset, state_offset, BODIES, NX, PAYLOAD, ROBOTS};
-use tandem_core::nmpc::{Nmpc, Options, Start};
+use tandem_core::nmpc::{Nmpc, Start};
+use tandem_mission::scenario::{dist, Scenario, BODY_NAMES};
+use tandem_mission::setup::{Setup, TS};
+use tandem_mission::solution::SolveMs;
 
-/// The NMPC's sample time (s): the paper's 60 Hz.
-pub const TS: f64 = 1.0 / 60.0;
 /// A run reaches its goal when the payload ends this close to it (m).
 pub const GOAL_TOLERANCE_M: f64 = 0.15;
 
@@ -124,96 +122,34 @@ pub struct RunOutput {
 
 /// Runs `scenario` on the SRB plant; `on_tick(done, total)` after every tick (a progress bar).
 pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<RunOutput> {
-    let (desc, srb) = robot(scenario)?;
-    let truth = scenario.plant_team(srb.params, TS)?;
-    let x_start = start_pose(scenario, &truth, stand_height(&desc, &srb));
+    let setup = Setup::new(scenario)?;
+    let truth = setup.truth()?;
     let mut plant = Plant::new(
         PlantParams {
             team: truth,
-            friction: scenario.controller_model(srb.params, TS)?.friction,
+            friction: setup.model.friction,
             dt: scenario.plant.dt.unwrap_or(1e-3),
             grf_delay_s: scenario.plant.grf_delay_s,
             grf_lag_s: scenario.plant.grf_lag_s,
         },
-        x_start,
+        setup.start_pose(&truth),
     )
     .context("setting up the plant")?;
-    run_on(scenario, &mut plant, on_tick)
+    run_on(&setup, &mut plant, on_tick)
 }
 
-/// The robot description of a scenario and its SRB.
-pub fn robot(
-    scenario: &Scenario,
-) -> Result<(
-    tandem_core::robot::RobotDescription,
-    tandem_core::robot::DerivedSrb,
-)> {
-    let desc = scenario.robot.description();
-    let srb = desc
-        .srb()
-        .map_err(|e| anyhow::anyhow!("robot description: {e:?}"))?;
-    Ok((desc, srb))
-}
-
-/// The team's start: level, at rest, the payload at `start.payload_xy` with yaw `start.yaw`.
-pub fn start_pose(
-    scenario: &Scenario,
-    team: &tandem_core::model::team::TeamParams,
-    height: f64,
-) -> [f64; NX] {
-    team_pose(
-        team,
-        scenario.start.payload_xy,
-        scenario.start.yaw,
-        height,
-        [0.0; 2],
-    )
-}
-
-/// The planner a scenario asks for.
-pub fn planner(scenario: &Scenario, model: tandem_core::model::problem::ModelParams) -> Result<Planner> {
-    let (desc, srb) = robot(scenario)?;
-    let g = &scenario.gait;
-    Ok(Planner::new(
-        model,
-        Trot::from_seconds(g.period_s, g.stand_s, TS),
-        Footholds {
-            nominal: nominal_feet(&desc, &srb),
-            gain: g.raibert_gain,
-            reach: g.reach_m,
-        },
-        Line {
-            start: scenario.start.payload_xy,
-            goal: scenario.goal.payload_xy,
-            v_des: scenario.v_des,
-            lead: scenario.controller.lead_m,
-            robot_height: stand_height(&desc, &srb),
-        },
-        scenario.obstacles.iter().map(|o| o.xy).collect(),
-    ))
-}
-
-/// Runs `scenario` in closed loop on `plant`.
+/// Runs the scenario of `setup` in closed loop on `plant`.
 pub fn run_on(
-    scenario: &Scenario,
+    setup: &Setup,
     plant: &mut dyn TeamPlant,
     on_tick: &mut dyn FnMut(u64, u64),
 ) -> Result<RunOutput> {
-    let (desc, srb) = robot(scenario)?;
-    let model = scenario.controller_model(srb.params, TS)?;
-    let height = stand_height(&desc, &srb);
+    let scenario = setup.scenario;
     // `h` as the scenario defines safety (the NMPC's rows may carry a margin on top).
-    let safety = CbfParams {
-        d_thr: scenario.d_thr,
-        ..model.cbf
-    };
+    let safety = setup.safety();
     let start_inside_margin = check_start(scenario, &plant.state())?;
-    let mut planner = planner(scenario, model)?;
-    let mut solver = Box::new(Nmpc::new(Options {
-        max_iter: scenario.controller.max_iter,
-        tol: scenario.controller.tol,
-        ..Options::default()
-    }));
+    let mut planner = setup.planner();
+    let mut solver = Box::new(Nmpc::new(setup.options()));
     let mut rng = Rng::new(scenario.seed);
     let push = |t: f64| {
         let mut f = [[0.0; 3]; BODIES];
@@ -233,7 +169,7 @@ pub fn run_on(
     let wall = Instant::now();
     for tick in 0..ticks {
         let x = plant.state();
-        let x_meas = measure(scenario, &model.team, &x, &mut rng);
+        let x_meas = measure(scenario, &setup.model.team, &x, &mut rng);
         if let Some(feet) = plant.feet() {
             for i in 0..ROBOTS {
                 for (l, foot) in feet[i].iter().enumerate() {
@@ -293,7 +229,7 @@ pub fn run_on(
             tau_max: full_order.map(|(_, t)| t),
         });
         on_tick(tick + 1, ticks);
-        if let Some(why) = fallen(&plant.state(), height) {
+        if let Some(why) = fallen(&plant.state(), setup.stand_height) {
             aborted = Some(format!("stopped at t = {:.3} s: {why}", t + TS));
             break;
         }
@@ -487,7 +423,7 @@ fn summarize(
 /// `/tandem/summary` at the end.
 fn write_mcap(path: &Path, out: &RunOutput) -> Result<()> {
     let file = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let mut w = crate::mcap::McapWriter::new(file)?;
+    let mut w = tandem_mission::mcap::McapWriter::new(file)?;
     let object = r#"{"type": "object"}"#;
     let scenario = w.channel("/tandem/scenario", "tandem.RunHeader", object)?;
     let step = w.channel("/tandem/step", "tandem.StepRecord", object)?;

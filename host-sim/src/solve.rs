@@ -1,10 +1,10 @@
 //! The `solve` command: run tandem's NMPC on an instance file and write a result file, optionally timing
 //! repeated solves from the same start.
 
-use crate::solution::{ResultFile, SolveMs};
 use std::time::{Duration, Instant};
 use tandem_core::model::problem::{Problem, Trajectory};
 use tandem_core::nmpc::{Nmpc, SolveInfo, Start};
+use tandem_mission::solution::{ResultFile, SolveMs};
 
 /// Where the timed solves start.
 pub enum StartFrom {

@@ -4,12 +4,12 @@
 
 use crate::noise::Rng;
 use crate::run::run;
-use crate::scenario::{Body, Noise, Obstacle, Push, Scenario};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
+use tandem_mission::scenario::{Body, Noise, Obstacle, Push, Scenario};
 
 /// What one sweep varies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -199,7 +199,7 @@ const LAYOUT_ATTEMPTS: usize = 1000;
 pub fn random_layout(base: &Scenario, seed: u64) -> Result<Vec<Obstacle>> {
     let mut rng = Rng::new(seed ^ 0x5EED_1A70);
     let (a, b) = (base.start.payload_xy, base.goal.payload_xy);
-    let len = crate::scenario::dist(a, b).max(1e-9);
+    let len = tandem_mission::scenario::dist(a, b).max(1e-9);
     let d = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
     let at = |s: f64, off: f64| Obstacle {
         xy: [a[0] + s * d[0] - off * d[1], a[1] + s * d[1] + off * d[0]],

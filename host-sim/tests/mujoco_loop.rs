@@ -6,9 +6,9 @@
 
 use std::path::Path;
 use tandem_core::robot::{RobotDescription, LEGS};
+use tandem_mission::scenario::Scenario;
 use tandem_sim::mujoco::plant::run_mujoco;
 use tandem_sim::run::RunOutput;
-use tandem_sim::scenario::Scenario;
 
 fn shipped(name: &str) -> Scenario {
     Scenario::read(

@@ -2,8 +2,8 @@
 //! or flagged. Full durations: the runs take a few seconds each in the optimized test profile.
 
 use std::path::{Path, PathBuf};
+use tandem_mission::scenario::Scenario;
 use tandem_sim::run::{run, RunOutput, Summary};
-use tandem_sim::scenario::Scenario;
 
 fn scenario_path(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -76,7 +76,7 @@ fn layouts_force_the_team_off_the_straight_line() {
     for name in ["exp1", "exp2", "exp4a", "exp4b"] {
         let s = shipped(name);
         let (a, b) = (s.start.payload_xy, s.goal.payload_xy);
-        let len = tandem_sim::scenario::dist(a, b);
+        let len = tandem_mission::scenario::dist(a, b);
         let dir = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
         let off_line = |p: [f64; 2]| ((p[0] - a[0]) * dir[1] - (p[1] - a[1]) * dir[0]).abs();
         let cut = s.obstacles.iter().filter(|o| off_line(o.xy) < s.d_thr).count();

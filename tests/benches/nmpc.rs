@@ -24,7 +24,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 use tandem_core::model::problem::Problem;
 use tandem_core::nmpc::{Nmpc, Options, SolveInfo, Start};
-use tandem_sim::instance::load_problem;
+use tandem_mission::instance::load_problem;
 
 /// One benchmark instance: the problem and the closed-loop problem one sample later.
 struct Case {

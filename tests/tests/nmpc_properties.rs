@@ -26,7 +26,7 @@ use tandem_core::model::eval::evaluate;
 use tandem_core::model::problem::{InvalidInput, Problem, Reason, Trajectory, HORIZON, MAX_OBSTACLES};
 use tandem_core::model::team::{state_offset, LEGS, NX, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Options, Relaxation, SolveInfo, Start, Status};
-use tandem_sim::instance::{load_problem, parse_json, InstanceFile};
+use tandem_mission::instance::{load_problem, parse_json, InstanceFile};
 
 /// Iteration cap of every solve here (enough to converge; what does not converge fails).
 const MAX_ITER: usize = 100;

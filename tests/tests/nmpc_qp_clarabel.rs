@@ -64,7 +64,7 @@ use tandem_core::nmpc::layout::{barrier_row, NRF};
 use tandem_core::nmpc::qp::QpLinearization;
 use tandem_core::nmpc::stage::planar_indices;
 use tandem_core::nmpc::{Nmpc, Options, SolveInfo, Start, Status};
-use tandem_sim::instance::load_problem;
+use tandem_mission::instance::load_problem;
 
 const N: usize = HORIZON;
 /// Variables per stage block `(x_k, u_k)`.

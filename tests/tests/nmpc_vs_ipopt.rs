@@ -21,8 +21,8 @@ use common::{make_instances, max_abs_diff, solver, standstill_path, venv_python,
 use tandem_core::model::eval::evaluate;
 use tandem_core::model::problem::{Problem, Trajectory};
 use tandem_core::nmpc::{SolveInfo, Start, Status};
-use tandem_sim::instance::load_problem;
-use tandem_sim::solution::ResultFile;
+use tandem_mission::instance::load_problem;
+use tandem_mission::solution::ResultFile;
 
 const SEED: u64 = 7;
 const COUNT: usize = 20;

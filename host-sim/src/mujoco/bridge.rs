@@ -68,7 +68,8 @@ use tandem_dds::{monotonic_ns, participant, DomainParticipant, RobotLink};
 
 use super::plant::scene;
 use super::sim::TeamSim;
-use crate::scenario::Scenario;
+use tandem_mission::scenario::Scenario;
+use tandem_mission::setup::Setup;
 
 /// Joint stiffness of the sport-mode stand-in (N m/rad): Unitree's stand examples' gain. A bare PD sags
 /// under the robot's and the payload's weight (the calves by about 0.1 rad); the real controller would not.
@@ -270,7 +271,8 @@ impl Bridge {
             }
         }
 
-        let params = scene(scenario).context("building the scenario's MuJoCo scene")?;
+        let setup = Setup::new(scenario)?;
+        let params = scene(&setup).context("building the scenario's MuJoCo scene")?;
         let desc = params.robot;
         let sim = TeamSim::new(&params).map_err(|e| anyhow::anyhow!("MuJoCo scene: {e}"))?;
         let dt = sim.params().timestep;
@@ -283,11 +285,7 @@ impl Bridge {
                 limits[leg.motor_index(j)] = desc.leg(leg).joints[j].torque_limit;
             }
         }
-        let (_, srb) = crate::run::robot(scenario)?;
-        let cbf = CbfParams {
-            d_thr: scenario.d_thr,
-            ..scenario.controller_model(srb.params, crate::run::TS)?.cbf
-        };
+        let cbf = setup.safety();
 
         let robot = |i: usize| -> Result<Robot> {
             let domain = opts.domains[i];

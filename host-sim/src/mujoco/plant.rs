@@ -8,8 +8,7 @@
 use super::sim::TeamSim;
 use super::SceneParams;
 use crate::plant::{Pushes, TickReport};
-use crate::run::{run_on, RunOutput, TeamPlant, TickContext, TS};
-use crate::scenario::Scenario;
+use crate::run::{run_on, RunOutput, TeamPlant, TickContext};
 use anyhow::Result;
 use tandem_core::control::follow::{PlanFollower, RobotPlan};
 use tandem_core::dynamics::{NQ, NV};
@@ -18,6 +17,8 @@ use tandem_core::model::friction::FrictionParams;
 use tandem_core::model::team::{NX, PAYLOAD, ROBOTS};
 use tandem_core::robot::{RobotDescription, NUM_JOINTS};
 use tandem_core::wbc::{JointCommand, Wbc, WbcGains};
+use tandem_mission::scenario::Scenario;
+use tandem_mission::setup::Setup;
 
 /// WBC period (s): 500 Hz.
 pub const WBC_DT: f64 = 0.002;
@@ -192,13 +193,13 @@ impl TeamPlant for MujocoPlant {
     }
 }
 
-/// The MuJoCo scene of `scenario`: its true payload and mounts, the robots standing at their home pose at
+/// The MuJoCo scene of a scenario: its true payload and mounts, the robots standing at their home pose at
 /// the start pose.
-pub fn scene(scenario: &Scenario) -> Result<SceneParams> {
-    let (desc, srb) = crate::run::robot(scenario)?;
-    let truth = scenario.plant_team(srb.params, TS)?;
+pub fn scene(setup: &Setup) -> Result<SceneParams> {
+    let truth = setup.truth()?;
+    let start = &setup.scenario.start;
     Ok(SceneParams {
-        robot: desc,
+        robot: setup.desc,
         robot_mount: truth.robot_mount,
         payload_mass: truth.payload.mass,
         payload_inertia: [
@@ -207,16 +208,19 @@ pub fn scene(scenario: &Scenario) -> Result<SceneParams> {
             truth.payload.inertia_body[2][2],
         ],
         payload_mounts: truth.payload_mounts,
-        payload_xy: scenario.start.payload_xy,
-        payload_yaw: scenario.start.yaw,
+        payload_xy: start.payload_xy,
+        payload_yaw: start.yaw,
         ..SceneParams::default()
     })
 }
 
 /// Runs `scenario` with the MuJoCo plant of [`scene`].
 pub fn run_mujoco(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<RunOutput> {
-    let (_, srb) = crate::run::robot(scenario)?;
-    let model = scenario.controller_model(srb.params, TS)?;
-    let mut plant = MujocoPlant::new(&scene(scenario)?, model.friction, scenario.gait.swing_height_m)?;
-    run_on(scenario, &mut plant, on_tick)
+    let setup = Setup::new(scenario)?;
+    let mut plant = MujocoPlant::new(
+        &scene(&setup)?,
+        setup.model.friction,
+        scenario.gait.swing_height_m,
+    )?;
+    run_on(&setup, &mut plant, on_tick)
 }

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use tandem_core::model::problem::Problem;
 use tandem_core::nmpc::{Nmpc, Options};
-use tandem_sim::instance::load_problem;
+use tandem_mission::instance::load_problem;
 
 /// What to do when the Python reference tools are missing.
 pub const VENV_HINT: &str = "the Python reference tools need the virtual environment at .venv: run \

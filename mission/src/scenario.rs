@@ -8,7 +8,7 @@ use std::path::Path;
 use tandem_core::model::friction::FrictionParams;
 use tandem_core::model::problem::{ModelParams, MAX_OBSTACLES};
 use tandem_core::model::srb::SrbParams;
-use tandem_core::model::team::{Integrator, TeamParams};
+use tandem_core::model::team::{Integrator, TeamParams, BODIES};
 use tandem_core::robot::RobotDescription;
 
 /// Payload inertia of the reference formulation's 5 kg payload (kg m², body-frame diagonal).
@@ -186,6 +186,10 @@ fn default_radius() -> f64 {
     0.1
 }
 
+/// Bodies in state order, as scenario files and summaries name them (a team of another size names its
+/// bodies here).
+pub const BODY_NAMES: [&str; BODIES] = ["robot1", "robot2", "payload"];
+
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
 pub enum Body {
@@ -302,7 +306,7 @@ impl Scenario {
                     bail!(
                         "key `goal.payload_xy`: at the goal {} would stand {d:.3} m from obstacles[{i}], inside \
                          its d_thr = {} m margin: the team can never rest there safely",
-                        crate::record::BODY_NAMES[b],
+                        BODY_NAMES[b],
                         self.d_thr
                     );
                 }
