@@ -268,8 +268,13 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             };
             bar.finish_and_clear();
             let files = write_outputs(&dir, &result, !no_plots)?;
-            writeln!(out, "{}", serde_json::to_string_pretty(&result.summary)?)?;
-            writeln!(out, "wrote {} files to {}", files.len(), dir.display())?;
+            writeln!(out, "{}", tandem_sim::run::report(&result))?;
+            writeln!(
+                out,
+                "wrote {} files to {} (the full summary in summary.json)",
+                files.len(),
+                dir.display()
+            )?;
             Ok(())
         }
         Command::Sweep {

@@ -418,6 +418,80 @@ fn summarize(
     }
 }
 
+/// What a run prints at its end, a few lines for a person: whether the team arrived, its closest approach
+/// to an obstacle, the solver's time and iterations, the ticks it failed. The full record is `summary.json`.
+pub fn report(out: &RunOutput) -> String {
+    let s = &out.summary;
+    let mut lines = vec![if s.reached_goal {
+        format!(
+            "{}: reached the goal: payload {:.3} m from it after {:.2} s",
+            s.scenario, s.final_distance_to_goal_m, s.duration_s
+        )
+    } else {
+        format!(
+            "{}: did not reach the goal: payload {:.3} m from it after {:.2} s (tolerance {GOAL_TOLERANCE_M} m)",
+            s.scenario, s.final_distance_to_goal_m, s.duration_s
+        )
+    }];
+    if let Some(why) = &s.aborted {
+        lines.push(format!("aborted: {why}"));
+    }
+    lines.push(match closest(&out.steps) {
+        Some(c) => format!(
+            "min h {:.4} m: {} vs obstacles[{}] at t = {:.2} s; h < 0 for {:.3} s",
+            c.h, BODY_NAMES[c.body], c.obstacle, c.t, s.time_h_negative_s
+        ),
+        None => "min h: no obstacles".to_string(),
+    });
+    if !s.start_inside_margin.is_empty() {
+        lines.push(format!(
+            "started inside a margin: {}",
+            s.start_inside_margin.join(", ")
+        ));
+    }
+    lines.push(format!(
+        "solve {:.2} ms median, {:.2} ms p99 ({:.2}x real time); iterations {:.1} mean, {} max",
+        s.solve_ms.median, s.solve_ms.p99, s.realtime_factor, s.iterations.mean, s.iterations.max
+    ));
+    if s.fallback_steps > 0 {
+        lines.push(format!(
+            "fallbacks: {} ticks held the previous GRFs after a failed solve",
+            s.fallback_steps
+        ));
+    }
+    if s.relaxed_steps > 0 {
+        lines.push(format!("{} ticks relaxed a barrier row", s.relaxed_steps));
+    }
+    lines.join("\n")
+}
+
+/// The smallest `h` of a run and where it happened.
+struct Closest {
+    h: f64,
+    t: f64,
+    obstacle: usize,
+    body: usize,
+}
+
+fn closest(steps: &[StepRecord]) -> Option<Closest> {
+    let mut best: Option<Closest> = None;
+    for s in steps {
+        for (obstacle, row) in s.h.iter().enumerate() {
+            for (body, &h) in row.iter().enumerate() {
+                if best.as_ref().is_none_or(|b| h < b.h) {
+                    best = Some(Closest {
+                        h,
+                        t: s.t,
+                        obstacle,
+                        body,
+                    });
+                }
+            }
+        }
+    }
+    best
+}
+
 /// The run as an MCAP file for Foxglove: the header on `/tandem/scenario`, every tick's record (states,
 /// plan, GRFs, wrenches, `h`, solver) on `/tandem/step` at its simulated time, the summary on
 /// `/tandem/summary` at the end.

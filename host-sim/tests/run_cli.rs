@@ -41,11 +41,28 @@ fn main_job_runs_exp1_and_leaves_plots_and_summary() {
     let o = out_dir.to_str().unwrap();
     let stdout = tandem_sim(&["run", "host-sim/scenarios/exp1.toml", "--out", o, "--quiet"]).stdout;
     let text = String::from_utf8_lossy(&stdout);
-    assert!(text.contains("\"reached_goal\": true"), "{text}");
 
     let s = read_json(&out_dir.join("summary.json"));
     assert_eq!(s["scenario"], "exp1");
     assert_eq!(s["reached_goal"], true);
+    // The terminal gets a few lines for a person, drawn from the same summary; the JSON stays in the file.
+    let distance = s["final_distance_to_goal_m"].as_f64().unwrap();
+    assert!(
+        text.contains(&format!(
+            "exp1: reached the goal: payload {distance:.3} m from it"
+        )),
+        "{text}"
+    );
+    let min_h = s["min_h_m"].as_f64().unwrap();
+    assert!(text.contains(&format!("min h {min_h:.4} m: ")), "{text}");
+    assert!(text.contains(" vs obstacles["), "{text}");
+    let median = s["solve_ms"]["median"].as_f64().unwrap();
+    assert!(text.contains(&format!("solve {median:.2} ms median")), "{text}");
+    assert!(
+        text.contains(&format!("to {o} (the full summary in summary.json)")),
+        "{text}"
+    );
+    assert!(!text.contains('{'), "no JSON on the terminal: {text}");
     assert!(s["min_h_m"].as_f64().unwrap() >= 0.0, "{s}");
     for key in [
         "final_distance_to_goal_m",
