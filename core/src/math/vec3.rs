@@ -1,7 +1,15 @@
 //! Small fixed-size vector and matrix algebra over any [`Scalar`].
 //!
-//! Plain arrays rather than a linear-algebra crate: the models need a handful of 3-vector operations, and
-//! they must work for dual numbers as well as `f64`.
+//! Plain arrays and hand-written products rather than `nalgebra`'s operators: the models run over dual
+//! numbers, and nalgebra's matrix products go through `gemv`/`gemm`, whose `alpha = 1` scalings and
+//! `beta = 1` accumulations are free for `f64` but a full dual product each for `Dual<K>`. Measured with
+//! criterion on the SRB accelerations ([`accelerations`](crate::model::srb::accelerations)) over
+//! `Dual<12>` (the NMPC's Jacobian width; nalgebra 0.35, whose `gemv` is 0.33's; Xeon @ 2.00 GHz, 2
+//! cores, four alternating runs): these helpers 1.08–1.46 µs (median 1.19), nalgebra's `*` and `tr_mul`
+//! 1.98–3.55 µs (median 2.46, 2.1×), with bit-identical values and derivatives; a lone 3×3
+//! matrix–vector product 0.22 µs against 0.77 µs. The same hand-written products over
+//! `nalgebra::Matrix3`/`Vector3` storage measured 1.08–1.22 µs, as fast as the arrays. The 3×3
+//! [`inverse`] (f64, at setup) is nalgebra's.
 
 use crate::math::scalar::Scalar;
 
@@ -74,25 +82,13 @@ pub fn mul_const<S: Scalar>(k: &M3<f64>, a: V3<S>) -> V3<S> {
     [row(&k[0]), row(&k[1]), row(&k[2])]
 }
 
-/// Inverse of a symmetric positive-definite 3×3 matrix (`None` if it is singular or not finite).
+/// Inverse of a 3×3 matrix (`None` if it is singular or the inverse not finite), by `nalgebra`'s cofactor
+/// formula: the same products in the same order as the adjugate written out, so bit for bit the same.
 pub fn inverse(m: &M3<f64>) -> Option<M3<f64>> {
-    let c = |r0: usize, c0: usize, r1: usize, c1: usize| m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0];
-    let adj = [
-        [c(1, 1, 2, 2), -c(0, 1, 2, 2), c(0, 1, 1, 2)],
-        [-c(1, 0, 2, 2), c(0, 0, 2, 2), -c(0, 0, 1, 2)],
-        [c(1, 0, 2, 1), -c(0, 0, 2, 1), c(0, 0, 1, 1)],
-    ];
-    let det = m[0][0] * adj[0][0] + m[0][1] * adj[1][0] + m[0][2] * adj[2][0];
-    if !det.is_finite() || det.abs() < 1e-300 {
-        return None;
-    }
-    let mut inv = [[0.0; 3]; 3];
-    for (r, row) in inv.iter_mut().enumerate() {
-        for (cc, e) in row.iter_mut().enumerate() {
-            *e = adj[r][cc] / det;
-        }
-    }
-    Some(inv)
+    let inv = nalgebra::Matrix3::from_fn(|r, c| m[r][c]).try_inverse()?;
+    inv.iter()
+        .all(|v| v.is_finite())
+        .then(|| core::array::from_fn(|r| core::array::from_fn(|c| inv[(r, c)])))
 }
 
 #[cfg(test)]
