@@ -455,14 +455,19 @@ pub fn report(out: &RunOutput) -> String {
     ));
     if s.fallback_steps > 0 {
         lines.push(format!(
-            "fallbacks: {} ticks held the previous GRFs after a failed solve",
-            s.fallback_steps
+            "fallbacks: {} held the previous GRFs after a failed solve",
+            ticks(s.fallback_steps)
         ));
     }
     if s.relaxed_steps > 0 {
-        lines.push(format!("{} ticks relaxed a barrier row", s.relaxed_steps));
+        lines.push(format!("{} relaxed a barrier row", ticks(s.relaxed_steps)));
     }
     lines.join("\n")
+}
+
+/// "1 tick", "2 ticks".
+fn ticks(n: usize) -> String {
+    format!("{n} tick{}", if n == 1 { "" } else { "s" })
 }
 
 /// The smallest `h` of a run and where it happened.
