@@ -558,13 +558,11 @@ impl Bridge {
         if self.step % self.second == 0 && self.step > 0 {
             self.log.flush().context("writing bridge.jsonl")?;
             if !self.quiet {
-                let x = self.sim.team_srb_state();
+                let [px, py] = payload_xy(&self.sim.team_srb_state());
                 let [a, b] = [0, 1].map(|i| self.robots[i].summary.commands_received);
                 eprintln!(
-                    "bridge: t {:.1} s  payload ({:.3}, {:.3}) m  commands {a} / {b}  stalls {}",
+                    "bridge: t {:.1} s  payload ({px:.3}, {py:.3}) m  commands {a} / {b}  stalls {}",
                     self.time(),
-                    payload_xy(&x)[0],
-                    payload_xy(&x)[1],
                     self.stalls.count
                 );
             }
