@@ -5,7 +5,7 @@
 //! the two mount points are relative to each other, its position from the mount points, and its velocity
 //! from theirs. A motion-capture measurement can replace this where a host has one.
 
-use crate::math::rotation::rotation;
+use crate::math::rotation::{rotation, zyx_angles};
 use crate::math::vec3::{self, V3};
 use crate::model::srb::{SrbState, NX_SRB};
 use crate::model::team::{state_offset, TeamParams, NX, PAYLOAD, ROBOTS};
@@ -37,11 +37,7 @@ pub fn payload_state(params: &TeamParams, x: &mut [f64; NX]) {
     let beta = libm::atan2(d0[1], d0[0]) - libm::atan2(m[1], m[0]);
     let rb = rotation([0.0, 0.0, beta]);
     let r = vec3::mat_mul(&r0, &rb);
-    let theta = [
-        libm::atan2(r[2][1], r[2][2]),
-        -libm::asin(r[2][0].clamp(-1.0, 1.0)),
-        libm::atan2(r[1][0], r[0][0]),
-    ];
+    let theta = zyx_angles(&r);
     let rl = rotation(theta);
     let sl: [V3<f64>; ROBOTS] = core::array::from_fn(|i| vec3::mul(&rl, params.payload_mounts[i]));
 
