@@ -93,6 +93,12 @@ enum Command {
         /// a whole-body controller per robot; needs the `mujoco` feature).
         #[arg(long, default_value = "srb")]
         plant: String,
+        /// With `--plant mujoco`: each tick's plan takes effect this long after the measurement it starts
+        /// from, the previous plan followed until then — the robot's case, where a plan arrives a solve
+        /// and a DDS hop late (about `tandem-go2`'s solve time, summary.json's `solve_ms_median`), in the
+        /// lockstep loop.
+        #[arg(long, value_name = "MS", default_value_t = 0.0)]
+        plan_delay_ms: f64,
     },
     /// Monte Carlo robustness of a scenario: true payload mass (model fixed), push magnitude and random
     /// obstacle layouts. Writes sweep.csv, sweep.json and success-rate plots.
@@ -254,6 +260,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             no_plots,
             quiet,
             plant,
+            plan_delay_ms,
         } => {
             let mut sc = Scenario::read(&scenario)?;
             if let Some(d) = duration {
@@ -272,7 +279,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             let result = match plant.as_str() {
                 "srb" => tandem_sim::run::run(&sc, &mut tick)?,
                 #[cfg(feature = "mujoco")]
-                "mujoco" => tandem_sim::mujoco::plant::run_mujoco(&sc, &mut tick)?,
+                "mujoco" => tandem_sim::mujoco::plant::run_mujoco(&sc, plan_delay_ms * 1e-3, &mut tick)?,
                 #[cfg(not(feature = "mujoco"))]
                 "mujoco" => anyhow::bail!(
                     "--plant mujoco needs a build with the `mujoco` feature (see tools/setup-mujoco.sh)"

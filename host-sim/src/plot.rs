@@ -371,12 +371,21 @@ impl Figure for FullOrderFigure<'_> {
                 .collect(),
             zero_line: false,
         };
-        let panels = [heights, torques(0), torques(1)];
+        let margin = |i: usize| run.series(|s| s.joint_margin.map_or(f64::NAN, |m| m[i]));
+        let margins = Panel {
+            caption: "smallest joint margin to its range (the Go2 runtime faults below 0.05 rad)".into(),
+            y_desc: "margin (rad)".into(),
+            curves: (0..ROBOTS)
+                .map(|i| Curve::solid(BODY_LABELS[i], BODY_COLORS[i], 2, margin(i)))
+                .collect(),
+            zero_line: true,
+        };
+        let panels = [heights, margins, torques(0), torques(1)];
         draw_panels(
             root,
             &run,
-            &run.title("trunk heights and joint torques"),
-            (3, 1),
+            &run.title("trunk heights, joint margins and joint torques"),
+            (4, 1),
             &panels,
         )
     }
@@ -1332,6 +1341,7 @@ mod tests {
                     mount_error: 1e-4,
                     trunk_z: None,
                     tau_max: None,
+                    joint_margin: None,
                 }
             })
             .collect();

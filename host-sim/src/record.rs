@@ -80,6 +80,10 @@ pub struct StepRecord {
     /// Full-order plants: the largest |torque| of each joint over the tick, per robot (N m).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tau_max: Option<[[f64; 12]; ROBOTS]>,
+    /// Full-order plants: the smallest margin of any joint to its range over the tick, per robot (rad; the
+    /// Go2 runtime faults below its `joint_margin_rad`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_margin: Option<[f64; ROBOTS]>,
 }
 
 /// Writes a log: the header on the first line, then one record per line.

@@ -106,10 +106,22 @@ pub trait TeamPlant {
     fn feet(&self) -> Option<[[V3<f64>; LEGS]; ROBOTS]> {
         None
     }
-    /// Trunk heights and the largest joint torque magnitude per robot over the last tick (full-order plants).
-    fn trunk_and_torques(&self) -> Option<([f64; ROBOTS], [[f64; 12]; ROBOTS])> {
+    /// What a full-order plant measures of its robots over the last tick.
+    fn full_order(&self) -> Option<FullOrder> {
         None
     }
+}
+
+/// A full-order plant's robots over one tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FullOrder {
+    /// Trunk (base) height at the tick's end, per robot (m).
+    pub trunk_z: [f64; ROBOTS],
+    /// The largest |torque| of each joint, per robot (N m).
+    pub tau_max: [[f64; 12]; ROBOTS],
+    /// The smallest margin of any joint to its range's nearer end, per robot (rad,
+    /// [`tandem_core::robot::JointSpec::margin`]): the quantity the Go2 runtime faults on.
+    pub joint_margin: [f64; ROBOTS],
 }
 
 impl TeamPlant for Plant {
@@ -201,7 +213,7 @@ pub fn run_on(
                 break;
             }
         };
-        let full_order = plant.trunk_and_torques();
+        let full_order = plant.full_order();
         steps.push(StepRecord {
             t,
             x: bodies(&x),
@@ -226,8 +238,9 @@ pub fn run_on(
             status: info.status.as_str().to_string(),
             relaxed_rows: info.relaxed_rows,
             mount_error: report.mount_error,
-            trunk_z: full_order.map(|(z, _)| z),
-            tau_max: full_order.map(|(_, t)| t),
+            trunk_z: full_order.map(|f| f.trunk_z),
+            tau_max: full_order.map(|f| f.tau_max),
+            joint_margin: full_order.map(|f| f.joint_margin),
         });
         on_tick(tick + 1, ticks);
         if let Some(why) = fallen(&plant.state(), setup.stand_height) {

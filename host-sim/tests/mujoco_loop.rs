@@ -5,6 +5,7 @@
 #![cfg(feature = "mujoco")]
 
 use std::path::Path;
+use tandem_core::control::safety::SafetyLimits;
 use tandem_core::robot::{RobotDescription, LEGS};
 use tandem_mission::scenario::Scenario;
 use tandem_sim::mujoco::plant::run_mujoco;
@@ -20,10 +21,11 @@ fn shipped(name: &str) -> Scenario {
 }
 
 fn simulate(s: &Scenario) -> RunOutput {
-    run_mujoco(s, &mut |_, _| {}).unwrap()
+    run_mujoco(s, 0.0, &mut |_, _| {}).unwrap()
 }
 
-/// Both robots up all the way (trunk above `min_trunk`), and no joint torque beyond its limit.
+/// Both robots up all the way (trunk above `min_trunk`), no joint torque beyond its limit, and no joint
+/// as near the end of its range as the Go2 runtime's `joint_margin_rad`, where it would fault.
 fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
     let desc = RobotDescription::go2();
     let limits: Vec<f64> = LEGS
@@ -49,14 +51,22 @@ fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
             }
         }
     }
+    let (t, margin) = out
+        .steps
+        .iter()
+        .flat_map(|s| s.joint_margin.unwrap().map(|m| (s.t, m)))
+        .fold((0.0, f64::INFINITY), |w, (t, m)| if m < w.1 || m.is_nan() { (t, m) } else { w });
     println!(
-        "{}: lowest trunk {lowest:.3} m, largest torque {:.0} % of its limit, aborted {:?}",
+        "{}: lowest trunk {lowest:.3} m, largest torque {:.0} % of its limit, smallest joint margin \
+         {margin:.3} rad at {t:.2} s, aborted {:?}",
         out.summary.scenario,
         100.0 * worst,
         out.summary.aborted
     );
     assert!(out.summary.aborted.is_none(), "{:?}", out.summary.aborted);
     assert!(lowest > min_trunk, "a trunk went down to {lowest} m");
+    let runtime = SafetyLimits::default().joint_margin_rad;
+    assert!(margin >= runtime, "t = {t}: a joint {margin} rad from its limit (the runtime faults at {runtime})");
 }
 
 fn payload_drift(out: &RunOutput) -> f64 {
@@ -113,14 +123,12 @@ fn the_team_trots_in_place_without_drifting() {
     assert!(drift < 0.1);
 }
 
-/// exp1 and exp2 in MuJoCo: both robots up all the way, the team at the goal, no margin ever breached; then
-/// it stands holding the payload: all feet down in the plan from the halt on, and from its second tick on
-/// every foot carries load in MuJoCo (at least 20.8 N in exp1 and 11.4 N in exp2 measured; the pair
-/// landing at the halt reads 0–5 N over its first two ticks), and from a second later the payload stays
-/// within the goal tolerance (2.2 cm and 4.0 cm at most measured).
-fn assert_experiment(name: &str) {
+/// Scenario `name` in MuJoCo with plans `plan_delay` s late: both robots up all the way, the team at the
+/// goal, no margin ever breached, a hold at the goal, and from a second into it the payload within the
+/// goal tolerance (2.2 cm and 4.0 cm at most measured in exp1 and exp2).
+fn carried(name: &str, plan_delay: f64) -> RunOutput {
     let scenario = shipped(name);
-    let out = simulate(&scenario);
+    let out = run_mujoco(&scenario, plan_delay, &mut |_, _| {}).unwrap();
     let sum = &out.summary;
     println!(
         "{name}: reached {} ({:.3} m), min h {:?} m, solve median {:.2} ms, mount error {:.1e} m",
@@ -135,17 +143,24 @@ fn assert_experiment(name: &str) {
     assert!(sum.min_h_m.unwrap() >= 0.0, "{sum:?}");
     let held = sum.held_at_s.expect("the team never held at the goal");
     let goal = scenario.goal.payload_xy;
+    for st in out.steps.iter().filter(|st| st.t > held + 1.0) {
+        let d = (st.x[2][0] - goal[0]).hypot(st.x[2][1] - goal[1]);
+        assert!(d < scenario.goal.tolerance_m, "t = {}: {d} m", st.t);
+    }
+    out
+}
+
+/// exp1 and exp2 in lockstep, [`carried`]; and it stands holding the payload: all feet down in the plan
+/// from the halt on, and from its second tick on every foot carries load in MuJoCo (at least 20.8 N in exp1
+/// and 11.4 N in exp2 measured; the pair landing at the halt reads 0–5 N over its first two ticks).
+fn assert_experiment(name: &str) {
+    let out = carried(name, 0.0);
+    let held = out.summary.held_at_s.unwrap();
     let ts = out.header.ts;
     for st in out.steps.iter().filter(|st| st.t > held - 1e-9) {
         assert!(st.contact.iter().flatten().all(|&c| c), "t = {}", st.t);
         let loaded = st.grf.iter().flatten().all(|f| f[2] > 5.0);
         assert!(st.t < held + 1.5 * ts || loaded, "t = {}: {:?}", st.t, st.grf);
-        let d = (st.x[2][0] - goal[0]).hypot(st.x[2][1] - goal[1]);
-        assert!(
-            st.t < held + 1.0 || d < scenario.goal.tolerance_m,
-            "t = {}: {d} m",
-            st.t
-        );
     }
 }
 
@@ -157,4 +172,25 @@ fn exp1_in_mujoco() {
 #[test]
 fn exp2_in_mujoco() {
     assert_experiment("exp2");
+}
+
+/// exp2 with every plan taking effect 12 ms after its measurement, as through the Go2 runtime (solve
+/// median 5.5 ms, p99 11 ms on a 2-core VM): the robots follow the previous plan's stage of the moment
+/// until then, and the heavy payload is carried as in lockstep (smallest joint margin 0.33 rad, lowest
+/// trunk 0.262 m, against 0.36 rad and 0.260 m without the delay, one run each). Not asserted: the
+/// stand's loads from the halt's second tick — with plans late one foot of the diagonal that stood
+/// through the halt reads 0 N at its third tick and 0–5 N over the next 0.15 s, 10–19 N from 0.4 s on
+/// (lockstep: 11 N and more from the second tick), the halted team rolled about 0.07 rad onto its right
+/// feet (0.05 rad in lockstep).
+#[test]
+fn exp2_in_mujoco_with_plans_a_solve_late() {
+    carried("exp2", 0.012);
+}
+
+#[test]
+fn a_plan_delay_of_a_period_or_more_is_refused() {
+    for bad in [1.0 / 60.0, -0.001, f64::NAN] {
+        let e = run_mujoco(&shipped("exp1"), bad, &mut |_, _| {}).err().expect("refused");
+        assert!(e.to_string().contains("--plan-delay-ms"), "{e}");
+    }
 }

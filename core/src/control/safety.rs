@@ -79,19 +79,10 @@ pub struct RobotMonitor {
 
 impl RobotMonitor {
     pub fn new(desc: &RobotDescription, limits: SafetyLimits) -> RobotMonitor {
-        let mut lower = [0.0; NUM_JOINTS];
-        let mut upper = [0.0; NUM_JOINTS];
-        for leg in LEGS {
-            for k in 0..3 {
-                let spec = &desc.leg(leg).joints[k];
-                lower[leg.motor_index(k)] = spec.lower;
-                upper[leg.motor_index(k)] = spec.upper;
-            }
-        }
         RobotMonitor {
             limits,
-            lower,
-            upper,
+            lower: core::array::from_fn(|j| desc.joint(j).lower),
+            upper: core::array::from_fn(|j| desc.joint(j).upper),
             fault: None,
         }
     }

@@ -220,6 +220,18 @@ impl JointSpec {
         self.lower <= q && q <= self.upper
     }
 
+    /// How far `q` lies inside the range, rad: its distance to the nearer end (negative outside; NaN for a
+    /// NaN `q`). The Go2 runtime faults below its `joint_margin_rad`.
+    pub fn margin(&self, q: f64) -> f64 {
+        // Not `f64::min`, which would answer the other operand for a NaN.
+        let (below, above) = (q - self.lower, self.upper - q);
+        if below < above {
+            below
+        } else {
+            above
+        }
+    }
+
     /// `q` clamped into the range (NaN stays NaN).
     pub fn clamp(&self, q: f64) -> f64 {
         if q < self.lower {
@@ -334,6 +346,12 @@ impl RobotDescription {
     /// One leg.
     pub fn leg(&self, leg: Leg) -> &LegDescription {
         &self.legs[leg.index()]
+    }
+
+    /// The joint of Unitree SDK motor index `motor` ([`Leg::motor_index`]; indices past the last wrap).
+    pub fn joint(&self, motor: usize) -> &JointSpec {
+        let motor = motor % NUM_JOINTS;
+        &self.legs[motor / JOINTS_PER_LEG].joints[motor % JOINTS_PER_LEG]
     }
 
     /// Sum of every link mass: trunk, and per leg hip + thigh + calf (+ foot where the model has one). kg.
@@ -754,6 +772,21 @@ mod tests {
                     assert!(spec.lower < spec.upper && spec.torque_limit > 0.0 && spec.velocity_limit > 0.0);
                     assert_eq!(spec.clamp(q), q);
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn a_joint_margin_is_the_distance_to_the_nearer_end() {
+        let calf = RobotDescription::go2().leg(Leg::FR).joints[2];
+        assert!((calf.margin(-2.6227) - 0.1).abs() < 1e-12);
+        assert!((calf.margin(-0.93776) - 0.1).abs() < 1e-12);
+        assert!((calf.margin(-0.7) + 0.13776).abs() < 1e-12, "outside: negative");
+        assert!(calf.margin(f64::NAN).is_nan());
+        let d = RobotDescription::go2();
+        for leg in LEGS {
+            for k in 0..JOINTS_PER_LEG {
+                assert_eq!(d.joint(leg.motor_index(k)), &d.leg(leg).joints[k]);
             }
         }
     }

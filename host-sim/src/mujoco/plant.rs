@@ -8,7 +8,7 @@
 use super::sim::TeamSim;
 use super::SceneParams;
 use crate::plant::{Pushes, TickReport};
-use crate::run::{run_on, RunOutput, TeamPlant, TickContext};
+use crate::run::{run_on, FullOrder, RunOutput, TeamPlant, TickContext};
 use anyhow::Result;
 use tandem_core::control::follow::{PlanFollower, RobotPlan};
 use tandem_core::dynamics::{NQ, NV};
@@ -32,7 +32,11 @@ pub struct MujocoPlant {
     next_wbc: f64,
     trunk_z: [f64; ROBOTS],
     tau_max: [[f64; NUM_JOINTS]; ROBOTS],
+    joint_margin: [f64; ROBOTS],
     observer: Option<StepObserver>,
+    /// How long after its tick's measurement a plan takes effect (s), and the plans followed until then.
+    plan_delay: f64,
+    previous: Option<[RobotPlan; ROBOTS]>,
 }
 
 /// Called after every MuJoCo step with the simulation and each robot's share of the tick's plan (e.g. to
@@ -62,7 +66,10 @@ impl MujocoPlant {
             next_wbc: 0.0,
             trunk_z: [0.0; ROBOTS],
             tau_max: [[0.0; NUM_JOINTS]; ROBOTS],
+            joint_margin: [f64::INFINITY; ROBOTS],
             observer: None,
+            plan_delay: 0.0,
+            previous: None,
         };
         plant.sim.reset();
         plant.sim.forward();
@@ -76,6 +83,13 @@ impl MujocoPlant {
     /// Calls `observer` after every MuJoCo step from now on (it does not act on the plant).
     pub fn observe(&mut self, observer: StepObserver) {
         self.observer = Some(observer);
+    }
+
+    /// Each tick's plan takes effect `delay` s after the measurement it starts from, the previous tick's
+    /// followed (at the stage of the moment) until then: the robot's case, where a plan arrives a solve and
+    /// a DDS hop after its measurement, in the lockstep loop (0 by default: a plan at once).
+    pub fn delay_plans(&mut self, delay: f64) {
+        self.plan_delay = delay;
     }
 
     /// The dynamics module's `(q, v)` of robot `i` from MuJoCo's state.
@@ -136,6 +150,7 @@ impl TeamPlant for MujocoPlant {
             mount_error: 0.0,
         };
         self.tau_max = [[0.0; NUM_JOINTS]; ROBOTS];
+        self.joint_margin = [f64::INFINITY; ROBOTS];
         let plans = core::array::from_fn(|i| {
             RobotPlan::from_nmpc(
                 i,
@@ -148,10 +163,17 @@ impl TeamPlant for MujocoPlant {
                 (&ctx.grf[i], ctx.failed),
             )
         });
+        let takes_effect = ctx.tick as f64 * ts + self.plan_delay;
         let mut steps = 0;
         while self.sim.time() < end - 0.5 * dt {
             if self.sim.time() >= self.next_wbc - 0.5 * dt {
-                self.control(&plans)?;
+                match &self.previous {
+                    Some(previous) if self.sim.time() < takes_effect - 0.5 * dt => {
+                        let previous = *previous;
+                        self.control(&previous)?
+                    }
+                    _ => self.control(&plans)?,
+                }
                 self.next_wbc = self.sim.time() + WBC_DT;
             }
             let tau = self.torques();
@@ -168,6 +190,16 @@ impl TeamPlant for MujocoPlant {
             self.sim.set_payload_wrench(f[PAYLOAD], V3::zeros());
             self.sim.step();
             steps += 1;
+            for i in 0..ROBOTS {
+                let q = self.sim.robot_state(i).q;
+                for (j, qj) in q.iter().enumerate() {
+                    let m = self.desc.joint(j).margin(*qj);
+                    // A NaN margin stays (`<` is false for it; the finite check below ends the run).
+                    if !(m >= self.joint_margin[i]) {
+                        self.joint_margin[i] = m;
+                    }
+                }
+            }
             if let Some(observe) = self.observer.as_mut() {
                 observe(&self.sim, &plans);
             }
@@ -184,6 +216,7 @@ impl TeamPlant for MujocoPlant {
                 anyhow::bail!("MuJoCo's state is not finite at t = {:.3} s", self.sim.time());
             }
         }
+        self.previous = Some(plans);
         let n = steps.max(1) as f64;
         for f in report.grf_applied.iter_mut().flatten().flatten() {
             *f /= n;
@@ -202,8 +235,12 @@ impl TeamPlant for MujocoPlant {
         )
     }
 
-    fn trunk_and_torques(&self) -> Option<([f64; ROBOTS], [[f64; 12]; ROBOTS])> {
-        Some((self.trunk_z, self.tau_max))
+    fn full_order(&self) -> Option<FullOrder> {
+        Some(FullOrder {
+            trunk_z: self.trunk_z,
+            tau_max: self.tau_max,
+            joint_margin: self.joint_margin,
+        })
     }
 }
 
@@ -228,13 +265,26 @@ pub fn scene(setup: &Setup) -> Result<SceneParams> {
     })
 }
 
-/// Runs `scenario` with the MuJoCo plant of [`scene`].
-pub fn run_mujoco(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<RunOutput> {
+/// Runs `scenario` with the MuJoCo plant of [`scene`], each plan taking effect `plan_delay` s after its
+/// measurement ([`MujocoPlant::delay_plans`]; it must lie in `[0, ts)`).
+pub fn run_mujoco(
+    scenario: &Scenario,
+    plan_delay: f64,
+    on_tick: &mut dyn FnMut(u64, u64),
+) -> Result<RunOutput> {
     let setup = Setup::new(scenario)?;
     let mut plant = MujocoPlant::new(
         &scene(&setup)?,
         setup.model.friction,
         scenario.gait.swing_height_m,
     )?;
+    let ts = setup.model.team.ts;
+    anyhow::ensure!(
+        (0.0..ts).contains(&plan_delay),
+        "--plan-delay-ms must lie in [0, {:.1}) ms (the NMPC's period), got {}",
+        ts * 1e3,
+        plan_delay * 1e3
+    );
+    plant.delay_plans(plan_delay);
     run_on(&setup, &mut plant, on_tick)
 }
