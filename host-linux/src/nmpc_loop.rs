@@ -99,6 +99,13 @@ impl NmpcLoop {
                 x[state_offset(i)..state_offset(i) + NX_SRB].copy_from_slice(&e.x);
             }
             payload_state(&self.model.team, &mut x);
+            for (i, e) in est.iter().enumerate() {
+                for (l, foot) in e.feet.iter().enumerate() {
+                    if let Some(foot) = foot {
+                        self.planner.correct_stance_foot(tick, i, l, *foot);
+                    }
+                }
+            }
             let position_std = est.iter().fold(0.0f64, |m, e| m.max(e.position_std));
             self.planner.model.cbf.d_thr = self.margin.distance(position_std);
             let was_holding = self.planner.holding_since().is_some();

@@ -19,8 +19,8 @@ use tandem_core::control::safety::{
     damping_command, Fault, Observation, RobotMonitor, SafetyLimits, StandUp,
 };
 use tandem_core::dynamics::{Model, NQ, NV};
-use tandem_core::math::vec3;
-use tandem_core::model::team::ROBOTS;
+use tandem_core::math::vec3::{self, V3};
+use tandem_core::model::team::{LEGS as FEET, ROBOTS};
 use tandem_core::robot::{RobotDescription, LEGS, NUM_JOINTS};
 use tandem_core::wbc::{JointCommand, Wbc, WbcTargets};
 use tandem_core::wire::go2::LowState;
@@ -33,12 +33,19 @@ use crate::stop::{Reason, Stop};
 use crate::telemetry::{EventKind, Phase, Record, Sink, WbcRecord};
 
 /// A robot's SRB estimate at its loop's time `t`, with the standard deviation of its horizontal position
-/// (m).
+/// (m) and where its stance feet are.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Estimate {
     pub t: f64,
     pub x: [f64; 12],
     pub position_std: f64,
+    /// The contact point (world, in the estimate's frame) of every foot the loop has in stance — the gait
+    /// has it down and its force sensor agrees — from the encoders at the estimated base; `None` for the
+    /// others. The planner moves its footholds there ([`Planner::correct_stance_foot`]): a foot lands
+    /// where the robot put it, not where it was planned, and the NMPC's moment arms are the real ones.
+    ///
+    /// [`Planner::correct_stance_foot`]: tandem_core::control::planner::Planner::correct_stance_foot
+    pub feet: [Option<V3<f64>>; FEET],
 }
 
 /// What the threads share besides the triple buffers: all atomics.
@@ -205,17 +212,22 @@ impl RobotLoop {
                 }
                 let step = sample_interval(run.last.map(|(prev, _)| prev.tick), s.tick)
                     .unwrap_or((tick - run.estimated_at).max(1) as f64 * dt);
-                match estimator.update(step, &measurement(&s, stance(&s))) {
+                let stance = stance(&s);
+                match estimator.update(step, &measurement(&s, stance)) {
                     Ok(_) => {
                         if let Some(pose) = &mut self.pose {
                             let sink = &self.sink;
                             pose.poll(t, &mut estimator, |kind| sink.event(Some(i), t, kind));
                         }
-                        self.estimates.write(Estimate {
-                            t,
-                            x: *estimator.state(),
-                            position_std: estimator.localization().position_std(),
-                        });
+                        match stance_feet(&model, &estimator, &s, &stance, self.desc.foot_radius) {
+                            Ok(feet) => self.estimates.write(Estimate {
+                                t,
+                                x: *estimator.state(),
+                                position_std: estimator.localization().position_std(),
+                                feet,
+                            }),
+                            Err(()) => estimator_fault = Some(Fault::NonFinite),
+                        }
                     }
                     Err(_) => estimator_fault = Some(Fault::NonFinite),
                 }
@@ -432,6 +444,24 @@ fn configuration(estimator: &SrbEstimator, s: &LowState) -> [f64; NQ] {
     q
 }
 
+/// The contact points (world) of the feet in `stance`: the foot spheres' centres by the encoders at the
+/// estimated base, lowered by the sphere's radius `foot_radius`.
+fn stance_feet(
+    model: &Model,
+    estimator: &SrbEstimator,
+    s: &LowState,
+    stance: &[bool; FEET],
+    foot_radius: f64,
+) -> Result<[Option<V3<f64>>; FEET], ()> {
+    let kin = model.kinematics(&configuration(estimator, s)).map_err(|_| ())?;
+    Ok(core::array::from_fn(|l| {
+        stance[l].then(|| {
+            let c = kin.foot(LEGS[l]);
+            V3::new(c[0], c[1], c[2] - foot_radius)
+        })
+    }))
+}
+
 /// The dynamics module's velocity (base frame): the estimated base velocity rotated by `r` (base →
 /// world), the gyroscope, the encoders' rates.
 fn velocity(r: &vec3::M3<f64>, estimator: &SrbEstimator, s: &LowState) -> [f64; NV] {
@@ -445,8 +475,42 @@ fn velocity(r: &vec3::M3<f64>, estimator: &SrbEstimator, s: &LowState) -> [f64; 
 
 #[cfg(test)]
 mod tests {
-    use super::{readings_finite, sample_interval};
+    use super::{readings_finite, sample_interval, stance_feet};
+    use tandem_core::control::estimator::{EstimatorParams, SrbEstimator};
+    use tandem_core::dynamics::Model;
+    use tandem_core::math::vec3;
+    use tandem_core::robot::{RobotDescription, LEGS};
     use tandem_core::wire::go2::LowState;
+
+    /// Standing level at the home pose, the stance feet's contact points are the description's home
+    /// contact points under the estimated base (the spheres' bottoms, not their centres); a foot out of
+    /// stance has none.
+    #[test]
+    fn the_stance_feet_are_the_contact_points_under_the_estimated_base() {
+        let desc = RobotDescription::go2();
+        let srb = desc.srb().unwrap();
+        let model = Model::new(&desc, 9.81).unwrap();
+        let mut estimator = SrbEstimator::new(&desc, 9.81, EstimatorParams::default()).unwrap();
+        let com = vec3::V3::new(0.3, -0.2, desc.home_stand_height() + srb.com_base[2]);
+        let mut x = [0.0; 12];
+        x[..3].copy_from_slice(com.as_slice());
+        estimator.reset(&x).unwrap();
+        let mut s = LowState::default();
+        for leg in LEGS {
+            for k in 0..3 {
+                s.motor_state[leg.motor_index(k)].q = desc.home.q[leg.index()][k] as f32;
+            }
+        }
+        let feet = stance_feet(&model, &estimator, &s, &[true, true, false, true], desc.foot_radius).unwrap();
+        assert!(feet[2].is_none());
+        let base = vec3::sub(com, srb.com_base);
+        for (l, home) in desc.home_feet_base().iter().enumerate().filter(|(l, _)| *l != 2) {
+            // The encoders' angles go through f32 (≈ 1e-7 rad): well inside the tolerance.
+            let expected = vec3::add(base, *home);
+            let got = feet[l].unwrap();
+            assert!((got - expected).norm() < 1e-6, "{}: {got:?} against {expected:?}", LEGS[l].name());
+        }
+    }
 
     #[test]
     fn a_non_finite_joint_or_imu_reading_is_seen() {

@@ -12,7 +12,7 @@ use anyhow::{bail, Context, Result};
 use serde_json::json;
 use tandem_core::control::estimator::EstimatorParams;
 use tandem_core::control::follow::PlanFollower;
-use tandem_core::model::team::{state_offset, ROBOTS};
+use tandem_core::model::team::{state_offset, LEGS, ROBOTS};
 use tandem_core::wbc::Wbc;
 use tandem_dds::rpc::{Mode, MotionSwitcherClient};
 use tandem_dds::DomainParticipant;
@@ -103,6 +103,7 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
             t: 0.0,
             x: start,
             position_std: EstimatorParams::default().localization.initial_std,
+            feet: [None; LEGS],
         });
         let (plan_in, plan_out) = triple_buffer::triple_buffer(&None);
         estimates_out.push(est_out);
