@@ -372,6 +372,58 @@ fn exact_start_drifts_little_over_ten_seconds() {
     assert!(max.1 < 1e-4, "velocity error {}", max.1);
 }
 
+/// The whole-body state of an estimate on the moving, turning base: the true base pose and velocity (base
+/// frame) as far as the estimate has them, the encoders and gyroscope of the sample, the feet where they
+/// stand; contact points a sphere radius below the centres, none for a foot out of stance.
+#[test]
+fn the_body_state_is_the_estimated_base_with_the_samples_joints() {
+    let s = Scenario::new(trot_like());
+    let mut est = SrbEstimator::new(&s.desc, G, EstimatorParams::default()).unwrap();
+    est.reset(&s.state(0.0)).unwrap();
+    let t = 1.0;
+    for k in 1..=(t / DT).round() as usize {
+        est.update(DT, &s.measurement(k as f64 * DT)).unwrap();
+    }
+    let m = s.measurement(t);
+    let body = est.body_state(&m).unwrap();
+    let tr = s.traj.at(t);
+    let r = rotation(tr.theta);
+    let truth_q = config(tr.p, tr.theta, &m.q);
+    for k in 0..NQ {
+        assert!(
+            (body.q[k] - truth_q[k]).abs() < 1e-5,
+            "q[{k}]: {} against {}",
+            body.q[k],
+            truth_q[k]
+        );
+    }
+    let v_base = mul_t(&r, tr.v);
+    for k in 0..3 {
+        assert!(
+            (body.v[k] - v_base[k]).abs() < 1e-4,
+            "v[{k}]: {} against {}",
+            body.v[k],
+            v_base[k]
+        );
+        assert_eq!(body.v[3 + k], m.gyro[k]);
+    }
+    assert_eq!(body.v[6..], m.dq[..]);
+    let contacts = body.stance_contacts(&[true, false, true, true]);
+    assert!(contacts[1].is_none());
+    for l in [0, 2, 3] {
+        for c in 0..3 {
+            assert!(
+                (body.feet[l][c] - s.feet[l][c]).abs() < 1e-5,
+                "foot {l}: {:?}",
+                body.feet[l]
+            );
+        }
+        let p = contacts[l].unwrap();
+        assert!((p[0], p[1]) == (body.feet[l][0], body.feet[l][1]));
+        assert!((p[2] - (body.feet[l][2] - s.desc.foot_radius)).abs() < 1e-15 && p[2].abs() < 1e-5);
+    }
+}
+
 #[test]
 fn first_update_starts_at_leg_odometry() {
     let s = Scenario::new(trot_like());

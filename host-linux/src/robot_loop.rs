@@ -13,15 +13,14 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use tandem_core::control::estimator::{EstimatorParams, SrbEstimator};
+use tandem_core::control::estimator::{BodyState, EstimatorParams, SrbEstimator};
 use tandem_core::control::follow::{PlanFollower, RobotPlan};
 use tandem_core::control::safety::{
     damping_command, Fault, Observation, RobotMonitor, SafetyLimits, StandUp,
 };
-use tandem_core::dynamics::{Model, NQ, NV};
-use tandem_core::math::vec3::{self, V3};
+use tandem_core::math::vec3::V3;
 use tandem_core::model::team::{LEGS as FEET, ROBOTS};
-use tandem_core::robot::{RobotDescription, LEGS, NUM_JOINTS};
+use tandem_core::robot::{RobotDescription, NUM_JOINTS};
 use tandem_core::wbc::{JointCommand, Wbc, WbcTargets};
 use tandem_core::wire::go2::LowState;
 use tandem_dds::ControllerLink;
@@ -120,12 +119,13 @@ struct Run {
     hold: Option<WbcTargets>,
     commands: [JointCommand; NUM_JOINTS],
     qp_iterations: usize,
+    /// The whole-body state of the last estimate (the WBC's frame).
+    body: Option<BodyState>,
 }
 
 impl RobotLoop {
     /// Runs until the team's exit flag.
     pub fn run(mut self) -> anyhow::Result<()> {
-        let model = Model::new(&self.desc, self.gravity).map_err(|e| anyhow::anyhow!("dynamics: {e:?}"))?;
         let params = EstimatorParams {
             rolling_radius: self.rolling_radius,
             touchdown_settle: self.touchdown_settle,
@@ -146,6 +146,7 @@ impl RobotLoop {
             hold: None,
             commands: damping_command(self.limits.damping_kd),
             qp_iterations: 0,
+            body: None,
         };
         let i = self.index;
         while !self.shared.exit.load(Ordering::Relaxed) {
@@ -213,20 +214,24 @@ impl RobotLoop {
                 let step = sample_interval(run.last.map(|(prev, _)| prev.tick), s.tick)
                     .unwrap_or((tick - run.estimated_at).max(1) as f64 * dt);
                 let stance = stance(&s);
-                match estimator.update(step, &measurement(&s, stance)) {
+                let m = measurement(&s, stance);
+                match estimator.update(step, &m) {
                     Ok(_) => {
                         if let Some(pose) = &mut self.pose {
                             let sink = &self.sink;
                             pose.poll(t, &mut estimator, |kind| sink.event(Some(i), t, kind));
                         }
-                        match stance_feet(&model, &estimator, &s, &stance, self.desc.foot_radius) {
-                            Ok(feet) => self.estimates.write(Estimate {
-                                t,
-                                x: *estimator.state(),
-                                position_std: estimator.localization().position_std(),
-                                feet,
-                            }),
-                            Err(()) => estimator_fault = Some(Fault::NonFinite),
+                        match estimator.body_state(&m) {
+                            Ok(body) => {
+                                self.estimates.write(Estimate {
+                                    t,
+                                    x: *estimator.state(),
+                                    position_std: estimator.localization().position_std(),
+                                    feet: body.stance_contacts(&stance),
+                                });
+                                run.body = Some(body);
+                            }
+                            Err(_) => estimator_fault = Some(Fault::NonFinite),
                         }
                     }
                     Err(_) => estimator_fault = Some(Fault::NonFinite),
@@ -283,17 +288,15 @@ impl RobotLoop {
                     }
                     stand.command(t - run.since)
                 }
-                Phase::Settle | Phase::Follow => {
-                    match self.whole_body(&mut run, &model, &estimator, &state, t) {
-                        Ok(c) => c,
-                        Err(()) => {
-                            let before = monitor.fault();
-                            monitor.trip(Fault::NonFinite);
-                            self.report_fault(before, &monitor, &mut run, t);
-                            damping_command(self.limits.damping_kd)
-                        }
+                Phase::Settle | Phase::Follow => match self.whole_body(&mut run, t) {
+                    Ok(c) => c,
+                    Err(()) => {
+                        let before = monitor.fault();
+                        monitor.trip(Fault::NonFinite);
+                        self.report_fault(before, &monitor, &mut run, t);
+                        damping_command(self.limits.damping_kd)
                     }
-                }
+                },
             };
             let commands: [JointCommand; NUM_JOINTS] =
                 core::array::from_fn(|j| limited(&run.commands[j], q[j], dq[j], torque_limit[j]));
@@ -321,18 +324,8 @@ impl RobotLoop {
     }
 
     /// The WBC's commands while settling (holding the stand) or following the latest plan.
-    fn whole_body(
-        &mut self,
-        run: &mut Run,
-        model: &Model,
-        estimator: &SrbEstimator,
-        s: &LowState,
-        t: f64,
-    ) -> Result<[JointCommand; NUM_JOINTS], ()> {
-        let q = configuration(estimator, s);
-        let kin = model.kinematics(&q).map_err(|_| ())?;
-        let feet = LEGS.map(|l| kin.foot(l));
-        let v = velocity(&kin.base().rotation, estimator, s);
+    fn whole_body(&mut self, run: &mut Run, t: f64) -> Result<[JointCommand; NUM_JOINTS], ()> {
+        let BodyState { q, v, feet, .. } = run.body.ok_or(())?;
         if run.phase == Phase::Settle {
             if t - run.since >= self.sequence.settle_s {
                 self.shared.ready[self.index].store(true, Ordering::Relaxed);
@@ -433,84 +426,10 @@ fn rates(s: &LowState) -> [f64; NUM_JOINTS] {
     core::array::from_fn(|j| f64::from(s.motor_state[j].dq))
 }
 
-/// The dynamics module's configuration: the estimated base position and orientation (the IMU's, with the
-/// heading the pose source corrected), the encoders.
-fn configuration(estimator: &SrbEstimator, s: &LowState) -> [f64; NQ] {
-    let (p, _) = estimator.base();
-    let mut q = [0.0; NQ];
-    q[..3].copy_from_slice(p.as_slice());
-    q[3..7].copy_from_slice(&estimator.quaternion());
-    q[7..].copy_from_slice(&joints(s));
-    q
-}
-
-/// The contact points (world) of the feet in `stance`: the foot spheres' centres by the encoders at the
-/// estimated base, lowered by the sphere's radius `foot_radius`.
-fn stance_feet(
-    model: &Model,
-    estimator: &SrbEstimator,
-    s: &LowState,
-    stance: &[bool; FEET],
-    foot_radius: f64,
-) -> Result<[Option<V3<f64>>; FEET], ()> {
-    let kin = model.kinematics(&configuration(estimator, s)).map_err(|_| ())?;
-    Ok(core::array::from_fn(|l| {
-        stance[l].then(|| {
-            let c = kin.foot(LEGS[l]);
-            V3::new(c[0], c[1], c[2] - foot_radius)
-        })
-    }))
-}
-
-/// The dynamics module's velocity (base frame): the estimated base velocity rotated by `r` (base →
-/// world), the gyroscope, the encoders' rates.
-fn velocity(r: &vec3::M3<f64>, estimator: &SrbEstimator, s: &LowState) -> [f64; NV] {
-    let (_, v_world) = estimator.base();
-    let mut v = [0.0; NV];
-    v[..3].copy_from_slice(vec3::mul_t(r, v_world).as_slice());
-    v[3..6].copy_from_slice(&s.imu_state.gyroscope.map(f64::from));
-    v[6..].copy_from_slice(&rates(s));
-    v
-}
-
 #[cfg(test)]
 mod tests {
-    use super::{readings_finite, sample_interval, stance_feet};
-    use tandem_core::control::estimator::{EstimatorParams, SrbEstimator};
-    use tandem_core::dynamics::Model;
-    use tandem_core::math::vec3;
-    use tandem_core::robot::{RobotDescription, LEGS};
+    use super::{readings_finite, sample_interval};
     use tandem_core::wire::go2::LowState;
-
-    /// Standing level at the home pose, the stance feet's contact points are the description's home
-    /// contact points under the estimated base (the spheres' bottoms, not their centres); a foot out of
-    /// stance has none.
-    #[test]
-    fn the_stance_feet_are_the_contact_points_under_the_estimated_base() {
-        let desc = RobotDescription::go2();
-        let srb = desc.srb().unwrap();
-        let model = Model::new(&desc, 9.81).unwrap();
-        let mut estimator = SrbEstimator::new(&desc, 9.81, EstimatorParams::default()).unwrap();
-        let com = vec3::V3::new(0.3, -0.2, desc.home_stand_height() + srb.com_base[2]);
-        let mut x = [0.0; 12];
-        x[..3].copy_from_slice(com.as_slice());
-        estimator.reset(&x).unwrap();
-        let mut s = LowState::default();
-        for leg in LEGS {
-            for k in 0..3 {
-                s.motor_state[leg.motor_index(k)].q = desc.home.q[leg.index()][k] as f32;
-            }
-        }
-        let feet = stance_feet(&model, &estimator, &s, &[true, true, false, true], desc.foot_radius).unwrap();
-        assert!(feet[2].is_none());
-        let base = vec3::sub(com, srb.com_base);
-        for (l, home) in desc.home_feet_base().iter().enumerate().filter(|(l, _)| *l != 2) {
-            // The encoders' angles go through f32 (≈ 1e-7 rad): well inside the tolerance.
-            let expected = vec3::add(base, *home);
-            let got = feet[l].unwrap();
-            assert!((got - expected).norm() < 1e-6, "{}: {got:?} against {expected:?}", LEGS[l].name());
-        }
-    }
 
     #[test]
     fn a_non_finite_joint_or_imu_reading_is_seen() {

@@ -99,6 +99,10 @@ enum Command {
         /// lockstep loop.
         #[arg(long, value_name = "MS", default_value_t = 0.0)]
         plan_delay_ms: f64,
+        /// With `--plant mujoco`: the controllers work on each robot's estimate, as `tandem-go2` does (the
+        /// bridge's sensor sample: IMU and encoders; leg odometry, no pose source), not on MuJoCo's truth.
+        #[arg(long)]
+        estimate: bool,
     },
     /// Monte Carlo robustness of a scenario: true payload mass (model fixed), push magnitude and random
     /// obstacle layouts. Writes sweep.csv, sweep.json and success-rate plots.
@@ -261,6 +265,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             quiet,
             plant,
             plan_delay_ms,
+            estimate,
         } => {
             let mut sc = Scenario::read(&scenario)?;
             if let Some(d) = duration {
@@ -279,7 +284,13 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             let result = match plant.as_str() {
                 "srb" => tandem_sim::run::run(&sc, &mut tick)?,
                 #[cfg(feature = "mujoco")]
-                "mujoco" => tandem_sim::mujoco::plant::run_mujoco(&sc, plan_delay_ms * 1e-3, &mut tick)?,
+                "mujoco" => {
+                    let options = tandem_sim::mujoco::plant::LoopOptions {
+                        plan_delay: plan_delay_ms * 1e-3,
+                        estimate,
+                    };
+                    tandem_sim::mujoco::plant::run_mujoco(&sc, options, &mut tick)?
+                }
                 #[cfg(not(feature = "mujoco"))]
                 "mujoco" => anyhow::bail!(
                     "--plant mujoco needs a build with the `mujoco` feature (see tools/setup-mujoco.sh)"

@@ -102,8 +102,14 @@ pub trait TeamPlant {
     fn state(&self) -> [f64; NX];
     /// Runs the plant for one tick of `ts` seconds, pushes as a function of time.
     fn advance(&mut self, ts: f64, ctx: &TickContext, push: &dyn Fn(f64) -> Pushes) -> Result<TickReport>;
-    /// Measured contact points of the feet, where a plant knows better than the planner where they landed.
-    fn feet(&self) -> Option<[[V3<f64>; LEGS]; ROBOTS]> {
+    /// Measured contact points of the feet (`None` for a foot not measured), where a plant knows better
+    /// than the planner where they landed.
+    fn feet(&self) -> Option<[[Option<V3<f64>>; LEGS]; ROBOTS]> {
+        None
+    }
+    /// The team's state as the plant's own estimation has it, where the controller is to work on that
+    /// instead of the truth with the scenario's sensor noise.
+    fn estimate(&self) -> Option<[f64; NX]> {
         None
     }
     /// What a full-order plant measures of its robots over the last tick.
@@ -181,11 +187,15 @@ pub fn run_on(
     let wall = Instant::now();
     for tick in 0..ticks {
         let x = plant.state();
-        let x_meas = measure(scenario, &setup.model.team, &x, &mut rng);
+        let x_meas = plant
+            .estimate()
+            .unwrap_or_else(|| measure(scenario, &setup.model.team, &x, &mut rng));
         if let Some(feet) = plant.feet() {
             for i in 0..ROBOTS {
                 for (l, foot) in feet[i].iter().enumerate() {
-                    planner.correct_stance_foot(tick, i, l, *foot);
+                    if let Some(foot) = foot {
+                        planner.correct_stance_foot(tick, i, l, *foot);
+                    }
                 }
             }
         }

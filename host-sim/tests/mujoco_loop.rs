@@ -8,7 +8,7 @@ use std::path::Path;
 use tandem_core::control::safety::SafetyLimits;
 use tandem_core::robot::{RobotDescription, LEGS};
 use tandem_mission::scenario::Scenario;
-use tandem_sim::mujoco::plant::run_mujoco;
+use tandem_sim::mujoco::plant::{run_mujoco, LoopOptions};
 use tandem_sim::run::RunOutput;
 
 fn shipped(name: &str) -> Scenario {
@@ -21,7 +21,7 @@ fn shipped(name: &str) -> Scenario {
 }
 
 fn simulate(s: &Scenario) -> RunOutput {
-    run_mujoco(s, 0.0, &mut |_, _| {}).unwrap()
+    run_mujoco(s, LoopOptions::default(), &mut |_, _| {}).unwrap()
 }
 
 /// Both robots up all the way (trunk above `min_trunk`), no joint torque beyond its limit, and no joint
@@ -55,7 +55,13 @@ fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
         .steps
         .iter()
         .flat_map(|s| s.joint_margin.unwrap().map(|m| (s.t, m)))
-        .fold((0.0, f64::INFINITY), |w, (t, m)| if m < w.1 || m.is_nan() { (t, m) } else { w });
+        .fold((0.0, f64::INFINITY), |w, (t, m)| {
+            if m < w.1 || m.is_nan() {
+                (t, m)
+            } else {
+                w
+            }
+        });
     println!(
         "{}: lowest trunk {lowest:.3} m, largest torque {:.0} % of its limit, smallest joint margin \
          {margin:.3} rad at {t:.2} s, aborted {:?}",
@@ -66,7 +72,10 @@ fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
     assert!(out.summary.aborted.is_none(), "{:?}", out.summary.aborted);
     assert!(lowest > min_trunk, "a trunk went down to {lowest} m");
     let runtime = SafetyLimits::default().joint_margin_rad;
-    assert!(margin >= runtime, "t = {t}: a joint {margin} rad from its limit (the runtime faults at {runtime})");
+    assert!(
+        margin >= runtime,
+        "t = {t}: a joint {margin} rad from its limit (the runtime faults at {runtime})"
+    );
 }
 
 fn payload_drift(out: &RunOutput) -> f64 {
@@ -128,7 +137,11 @@ fn the_team_trots_in_place_without_drifting() {
 /// goal tolerance (2.2 cm and 4.0 cm at most measured in exp1 and exp2).
 fn carried(name: &str, plan_delay: f64) -> RunOutput {
     let scenario = shipped(name);
-    let out = run_mujoco(&scenario, plan_delay, &mut |_, _| {}).unwrap();
+    let options = LoopOptions {
+        plan_delay,
+        ..LoopOptions::default()
+    };
+    let out = run_mujoco(&scenario, options, &mut |_, _| {}).unwrap();
     let sum = &out.summary;
     println!(
         "{name}: reached {} ({:.3} m), min h {:?} m, solve median {:.2} ms, mount error {:.1e} m",
@@ -190,7 +203,9 @@ fn exp2_in_mujoco_with_plans_a_solve_late() {
 #[test]
 fn a_plan_delay_of_a_period_or_more_is_refused() {
     for bad in [1.0 / 60.0, -0.001, f64::NAN] {
-        let e = run_mujoco(&shipped("exp1"), bad, &mut |_, _| {}).err().expect("refused");
+        let e = run_mujoco(&shipped("exp1"), bad, &mut |_, _| {})
+            .err()
+            .expect("refused");
         assert!(e.to_string().contains("--plan-delay-ms"), "{e}");
     }
 }

@@ -198,6 +198,29 @@ pub struct EstimatorMeasurement {
     pub stance: [bool; 4],
 }
 
+/// A robot's whole-body state as the estimate has it, for the dynamics module and a whole-body
+/// controller ([`SrbEstimator::body_state`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyState {
+    /// Configuration: the estimated base position, the corrected orientation (x, y, z, w), the joint angles.
+    pub q: [f64; NQ],
+    /// Velocity: the estimated base velocity in the base frame, the gyroscope, the joint rates.
+    pub v: [f64; NV],
+    /// The foot spheres' centres, world, [`LEGS`] order.
+    pub feet: [V3<f64>; 4],
+    foot_radius: f64,
+}
+
+impl BodyState {
+    /// The contact points (the spheres' bottoms on flat ground, world) of the feet in `stance`, `None` for
+    /// the others.
+    pub fn stance_contacts(&self, stance: &[bool; 4]) -> [Option<V3<f64>>; 4] {
+        core::array::from_fn(|l| {
+            stance[l].then(|| vec3::sub(self.feet[l], V3::new(0.0, 0.0, self.foot_radius)))
+        })
+    }
+}
+
 /// The filter of the module docs for one robot. Statically sized and `Copy`.
 #[derive(Clone, Copy, Debug)]
 pub struct SrbEstimator {
@@ -326,6 +349,29 @@ impl SrbEstimator {
     /// that its frame is the plan's).
     pub fn quaternion(&self) -> [f64; 4] {
         self.quaternion
+    }
+
+    /// The whole-body state of the last update with the encoders and gyroscope of `m` (the sample it was
+    /// given): the frame a whole-body controller must work in for its targets to be the plan's.
+    pub fn body_state(&self, m: &EstimatorMeasurement) -> Result<BodyState, EstimatorError> {
+        let mut q = [0.0; NQ];
+        q[..3].copy_from_slice(self.p_base.as_slice());
+        q[3..7].copy_from_slice(&self.quaternion);
+        q[7..].copy_from_slice(&m.q);
+        let kin = self.model.kinematics(&q)?;
+        let mut v = [0.0; NV];
+        v[..3].copy_from_slice(vec3::mul_t(&kin.base().rotation, self.v_base).as_slice());
+        v[3..6].copy_from_slice(m.gyro.as_slice());
+        v[6..].copy_from_slice(&m.dq);
+        if !v.iter().all(|c| c.is_finite()) {
+            return Err(EstimatorError::NonFinite);
+        }
+        Ok(BodyState {
+            q,
+            v,
+            feet: LEGS.map(|l| kin.foot(l)),
+            foot_radius: self.foot_radius,
+        })
     }
 
     /// The pose source's fusion: clock, uncertainty, heading offset, counts.

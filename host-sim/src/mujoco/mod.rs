@@ -2,6 +2,7 @@
 //!
 //! - [`scene`]: the MJCF of the team, generated from a [`tandem_core::robot::RobotDescription`] and the
 //!   payload and mount parameters ([`SceneParams`]): one source of truth with the SRB plant and the NMPC.
+//! - [`estimation`]: the Go2 runtime's state estimation inside the lockstep loop (`run --estimate`).
 //! - [`bridge`]: `tandem-sim bridge`, the simulation served as two Go2s over DDS (`rt/lowstate`,
 //!   `rt/lowcmd`, the LiDAR odometry `rt/utlidar/robot_odom` modelled by [`lio`]) in real time, for the
 //!   controller runtime to run against.
@@ -13,6 +14,7 @@
 //! build and `LD_LIBRARY_PATH` for running), then `cargo test -p tandem-sim --features mujoco --release`.
 
 pub mod bridge;
+pub mod estimation;
 pub mod lio;
 pub mod odometry;
 pub mod plant;

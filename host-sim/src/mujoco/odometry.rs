@@ -21,15 +21,13 @@ use tandem_core::robot::{RobotDescription, LEGS};
 use tandem_mission::scenario::Scenario;
 use tandem_mission::setup::Setup;
 
+use super::estimation::measurement;
 use super::plant::{scene, MujocoPlant};
 use super::sim::TeamSim;
 use crate::run::{run_on, RunOutput};
 
 /// MuJoCo steps per sensor sample (1 kHz / 500 Hz, as the bridge publishes).
 pub const STEPS_PER_SAMPLE: u64 = 2;
-
-/// The runtime's default foot-force threshold of contact, N (`robot[].contact_force`).
-pub const CONTACT_FORCE: f64 = 20.0;
 
 /// One sensor sample's estimate next to the truth, per robot (base = trunk frame origin, world).
 #[derive(Clone, Copy, Debug)]
@@ -89,32 +87,6 @@ struct Rider {
     touchdown: [[Option<f64>; 4]; ROBOTS],
     samples: Vec<Vec<Sample>>,
     feet: Vec<FootSample>,
-}
-
-/// The bridge's sensor sample of robot `i` (through `f32`, as on the wire), with the stance of the
-/// runtime's robot loop. `v_prev`, `dt`: the trunk velocity at the previous sample and the time since.
-fn measurement(
-    sim: &TeamSim,
-    i: usize,
-    contact: &[bool; 4],
-    v_prev: V3<f64>,
-    dt: f64,
-) -> EstimatorMeasurement {
-    let s = sim.robot_state(i);
-    let b = &s.base;
-    let g = sim.params().gravity;
-    let a = vec3::scale(vec3::sub(b.lin_vel, v_prev), 1.0 / dt);
-    let w = |v: V3<f64>| v.map(|c| f64::from(c as f32));
-    let forces = sim.foot_forces(i);
-    EstimatorMeasurement {
-        quaternion: b.quat.map(|c| f64::from(c as f32)),
-        gyro: w(vec3::mul_t(&b.rot, b.ang_vel)),
-        accel: w(vec3::mul_t(&b.rot, V3::new(a[0], a[1], a[2] + g))),
-        q: s.q.map(|c| f64::from(c as f32)),
-        dq: s.dq.map(|c| f64::from(c as f32)),
-        // The bridge rounds the force to whole newtons.
-        stance: core::array::from_fn(|l| contact[l] && forces[l][2].round() > CONTACT_FORCE),
-    }
 }
 
 impl Rider {

@@ -5,6 +5,7 @@
 //! Per WBC step the targets come from the robot's share of the tick's plan through
 //! [`tandem_core::control::follow`], as in the Linux runtime.
 
+use super::estimation::Estimation;
 use super::sim::TeamSim;
 use super::SceneParams;
 use crate::plant::{Pushes, TickReport};
@@ -37,6 +38,8 @@ pub struct MujocoPlant {
     /// How long after its tick's measurement a plan takes effect (s), and the plans followed until then.
     plan_delay: f64,
     previous: Option<[RobotPlan; ROBOTS]>,
+    /// The runtime's estimation, when the controllers are to work on it instead of the truth.
+    estimation: Option<Estimation>,
 }
 
 /// Called after every MuJoCo step with the simulation and each robot's share of the tick's plan (e.g. to
@@ -70,6 +73,7 @@ impl MujocoPlant {
             observer: None,
             plan_delay: 0.0,
             previous: None,
+            estimation: None,
         };
         plant.sim.reset();
         plant.sim.forward();
@@ -92,6 +96,14 @@ impl MujocoPlant {
         self.plan_delay = delay;
     }
 
+    /// From now on the controllers work on `estimation`'s estimates, started at MuJoCo's truth and updated
+    /// at every WBC step, instead of on the truth.
+    pub fn estimate_with(&mut self, mut estimation: Estimation) -> Result<()> {
+        estimation.start(&self.sim, WBC_DT)?;
+        self.estimation = Some(estimation);
+        Ok(())
+    }
+
     /// The dynamics module's `(q, v)` of robot `i` from MuJoCo's state.
     fn configuration(&self, i: usize) -> ([f64; NQ], [f64; NV]) {
         let s = self.sim.robot_state(i);
@@ -111,9 +123,15 @@ impl MujocoPlant {
     /// One WBC step of every robot toward its share of the tick's plan.
     fn control(&mut self, plans: &[RobotPlan; ROBOTS]) -> Result<()> {
         let t = self.sim.time();
+        if let Some(e) = self.estimation.as_mut() {
+            e.follow(&self.sim, plans)?;
+        }
         for i in 0..ROBOTS {
-            let targets = self.follower[i].targets(&plans[i], t, &self.sim.foot_positions(i));
-            let (q, v) = self.configuration(i);
+            let ((q, v), feet) = match self.estimation.as_ref().and_then(|e| e.body(i)) {
+                Some(body) => ((body.q, body.v), body.feet),
+                None => (self.configuration(i), self.sim.foot_positions(i)),
+            };
+            let targets = self.follower[i].targets(&plans[i], t, &feet);
             let (cmd, _) = self.wbc[i]
                 .step(&q, &v, &targets)
                 .map_err(|e| anyhow::anyhow!("WBC of robot {}: {e:?}", i + 1))?;
@@ -139,6 +157,10 @@ impl MujocoPlant {
 impl TeamPlant for MujocoPlant {
     fn state(&self) -> [f64; NX] {
         self.sim.team_srb_state()
+    }
+
+    fn estimate(&self) -> Option<[f64; NX]> {
+        self.estimation.as_ref().map(Estimation::team_state)
     }
 
     fn advance(&mut self, ts: f64, ctx: &TickContext, push: &dyn Fn(f64) -> Pushes) -> Result<TickReport> {
@@ -227,11 +249,14 @@ impl TeamPlant for MujocoPlant {
         Ok(report)
     }
 
-    fn feet(&self) -> Option<[[V3<f64>; 4]; ROBOTS]> {
+    fn feet(&self) -> Option<[[Option<V3<f64>>; 4]; ROBOTS]> {
+        if let Some(e) = &self.estimation {
+            return Some(e.stance_contacts());
+        }
         let r = self.desc.foot_radius;
         Some(
             [self.sim.foot_positions(0), self.sim.foot_positions(1)]
-                .map(|robot: [V3<f64>; 4]| robot.map(|p| V3::new(p[0], p[1], p[2] - r))),
+                .map(|robot: [V3<f64>; 4]| robot.map(|p| Some(V3::new(p[0], p[1], p[2] - r)))),
         )
     }
 
@@ -265,26 +290,36 @@ pub fn scene(setup: &Setup) -> Result<SceneParams> {
     })
 }
 
-/// Runs `scenario` with the MuJoCo plant of [`scene`], each plan taking effect `plan_delay` s after its
-/// measurement ([`MujocoPlant::delay_plans`]; it must lie in `[0, ts)`).
+/// What separates the lockstep loop from the Go2 runtime, put into it on demand (default: neither).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LoopOptions {
+    /// Each plan takes effect this long after its measurement (s, in `[0, ts)`;
+    /// [`MujocoPlant::delay_plans`]).
+    pub plan_delay: f64,
+    /// The controllers work on the runtime's estimation ([`Estimation`]) instead of MuJoCo's truth.
+    pub estimate: bool,
+}
+
+/// Runs `scenario` with the MuJoCo plant of [`scene`] under `options`.
 pub fn run_mujoco(
     scenario: &Scenario,
-    plan_delay: f64,
+    options: LoopOptions,
     on_tick: &mut dyn FnMut(u64, u64),
 ) -> Result<RunOutput> {
     let setup = Setup::new(scenario)?;
-    let mut plant = MujocoPlant::new(
-        &scene(&setup)?,
-        setup.model.friction,
-        scenario.gait.swing_height_m,
-    )?;
+    let scene = scene(&setup)?;
+    let mut plant = MujocoPlant::new(&scene, setup.model.friction, scenario.gait.swing_height_m)?;
     let ts = setup.model.team.ts;
+    let delay = options.plan_delay;
     anyhow::ensure!(
-        (0.0..ts).contains(&plan_delay),
+        (0.0..ts).contains(&delay),
         "--plan-delay-ms must lie in [0, {:.1}) ms (the NMPC's period), got {}",
         ts * 1e3,
-        plan_delay * 1e3
+        delay * 1e3
     );
-    plant.delay_plans(plan_delay);
+    plant.delay_plans(delay);
+    if options.estimate {
+        plant.estimate_with(Estimation::new(&setup.desc, scene.gravity, setup.model.team)?)?;
+    }
     run_on(&setup, &mut plant, on_tick)
 }
