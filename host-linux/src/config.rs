@@ -129,8 +129,9 @@ pub struct Robot {
     /// MuJoCo's feet roll with it once settled; the former 0.65 × it was hiding the touchdown bias, see
     /// `tandem_core::control::estimator`; calibrate a real robot's by walking a measured line).
     pub rolling_radius_m: Option<f64>,
-    /// How long a foot must have been in stance before leg odometry uses it, s (default 0.04: a landing
-    /// foot still sinks and slides for 20–40 ms in MuJoCo; see `tandem_core::control::estimator`).
+    /// How long a foot must have been in stance before leg odometry uses it, s (default 0.12: a landing
+    /// foot still sinks and slides for 20–40 ms in MuJoCo and rebounds until about 120 ms; see
+    /// `tandem_core::control::estimator`).
     pub touchdown_settle_s: Option<f64>,
     /// The robot's absolute pose source (its LiDAR-inertial odometry, motion capture), fused into the
     /// estimate; without one the estimate runs on leg odometry alone.

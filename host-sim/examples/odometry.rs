@@ -22,7 +22,7 @@ fn main() -> anyhow::Result<()> {
     let r = 0.022;
     let mut variants: Vec<(String, EstimatorParams)> = Vec::new();
     for rr in [0.0, 0.65 * r, r] {
-        for settle in [0.0, 0.02, 0.03, 0.04, 0.06] {
+        for settle in [0.0, 0.04, 0.08, 0.12] {
             variants.push((
                 format!("rolling {rr:.4} settle {settle:.2}"),
                 EstimatorParams {
@@ -62,6 +62,17 @@ fn main() -> anyhow::Result<()> {
                 "{name} robot {}: x drift cm/s per 5 s window {}",
                 robot + 1,
                 windows.join(" ")
+            );
+            let walking: Vec<_> = trace.samples[k].iter().filter(|s| s.t >= stand).collect();
+            let vz_bias = walking
+                .iter()
+                .map(|s| s.est_v[robot][2] - s.truth_v[robot][2])
+                .sum::<f64>()
+                / walking.len() as f64;
+            println!(
+                "{name} robot {}: vertical velocity error, mean after stand {:+.1} mm/s",
+                robot + 1,
+                1e3 * vz_bias
             );
             let last = trace.samples[k].last().unwrap();
             let e: Vec<f64> = (0..3)

@@ -6,6 +6,15 @@
 //! Measured when written (robot 1 / robot 2, horizontal drift of the trunk-origin estimate, least-squares
 //! slope): trotting in place 0.043 / 0.044 cm/s with the 40 ms touchdown settle, 3.73 / 3.65 cm/s without
 //! it; exp1 walking (0.28 m/s, 0.5–15 s) 0.35 / 0.28 cm/s, over the 25 s 0.28 / 0.23 cm/s (6.2 / 5.1 cm).
+//! With the 120 ms settle (the vertical bias below): in place 0.019 / 0.011 cm/s, exp1 walking 0.31 /
+//! 0.24 cm/s, over the 25 s 0.24 / 0.19 cm/s (5.1 / 4.0 cm).
+//!
+//! The vertical velocity: a landing foot sinks into the contact over its first 20 ms and rebounds for the
+//! next 100 (its sphere centre rises at 120 mm/s 40–80 ms after touchdown, 47 mm/s at 80–120 ms, exp1 and
+//! exp2 alike), which leg odometry counting it as still reads as the base sinking: −42 / −38 mm/s on
+//! average walking exp1 (0.5–15 s) with the 40 ms settle, −4 / +3 mm/s with 120 ms. Through `tandem-go2` that bias
+//! made exp2's heavy team fall (`run --plant mujoco --estimate` reproduced it in lockstep; the same run
+//! with MuJoCo's true vertical velocity in the estimate, or with the 120 ms settle, held at the goal).
 //! Before the fix (0.65 × the foot radius as rolling radius, no settle: the runtime's former defaults)
 //! the same data drifted 3.4–3.8 cm/s in place, 0.9–1.8 cm/s walking and 2.8 cm/s over exp1 run to
 //! 35 s (`--example odometry`). The bounds below are 2–5× what the fix achieves (room for a changed gait
@@ -28,7 +37,7 @@ fn shipped(name: &str) -> Scenario {
     .unwrap()
 }
 
-/// The runtime's estimator (`tandem-go2`'s defaults: geometric rolling radius, 40 ms touchdown settle).
+/// The runtime's estimator (`tandem-go2`'s defaults: geometric rolling radius, 120 ms touchdown settle).
 fn runtime_params() -> EstimatorParams {
     EstimatorParams {
         rolling_radius: RobotDescription::go2().foot_radius,
@@ -82,12 +91,18 @@ fn trotting_in_place_the_estimate_does_not_walk_away() {
 
 /// exp1 for 25 s: the walk through the obstacles (about 0.28 m/s, the goal reached at about 17 s), then
 /// standing on all feet at the goal (held from 18.1 s). Walking the estimate drifts under 0.7 cm/s
-/// (0.28–0.35 measured), over the whole run under 0.6 cm/s and 15 cm (0.22–0.27 cm/s, 4.7–5.8 cm measured;
-/// 0.23–0.28 cm/s, 5–6 cm when the team still trotted in place at the goal).
+/// (0.24–0.35 measured), over the whole run under 0.6 cm/s and 15 cm (0.19–0.27 cm/s, 4.0–5.8 cm measured;
+/// 0.23–0.28 cm/s, 5–6 cm when the team still trotted in place at the goal); its vertical velocity is off
+/// by under 1 cm/s on average walking, where the 40 ms settle (the rebounding feet counted) was off by
+/// more than 2 (module docs).
 #[test]
 fn a_long_walk_drifts_little() {
     let s = shipped("exp1");
-    let trace = run(&s, &[runtime_params()]).unwrap();
+    let short_settle = EstimatorParams {
+        touchdown_settle: 0.04,
+        ..runtime_params()
+    };
+    let trace = run(&s, &[runtime_params(), short_settle]).unwrap();
     assert!(trace.run.summary.reached_goal, "{:?}", trace.run.summary);
     let samples = &trace.samples[0];
     let t_end = samples.last().unwrap().t;
@@ -109,5 +124,25 @@ fn a_long_walk_drifts_little() {
         assert!(walk_rate < 0.007, "robot {}: {walk_rate} m/s", robot + 1);
         assert!(rate < 0.006, "robot {}: {rate} m/s", robot + 1);
         assert!(change < 0.15, "robot {}: {change} m", robot + 1);
+        let vz_bias = |k: usize| {
+            let walking: Vec<_> = trace.samples[k]
+                .iter()
+                .filter(|x| x.t >= s.gait.stand_s && x.t <= 15.0)
+                .collect();
+            walking
+                .iter()
+                .map(|x| x.est_v[robot][2] - x.truth_v[robot][2])
+                .sum::<f64>()
+                / walking.len() as f64
+        };
+        let (vz, vz_short) = (vz_bias(0), vz_bias(1));
+        println!(
+            "exp1 walking, robot {}: mean vertical velocity error {:+.1} mm/s, with the 40 ms settle {:+.1}",
+            robot + 1,
+            1e3 * vz,
+            1e3 * vz_short
+        );
+        assert!(vz.abs() < 0.01, "robot {}: {vz} m/s", robot + 1);
+        assert!(vz_short < -0.02, "robot {}: {vz_short} m/s", robot + 1);
     }
 }

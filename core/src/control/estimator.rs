@@ -76,6 +76,26 @@
 //! walking; it is no longer wanted. 60 ms would leave 0.01 and 0.2 cm/s, at the cost of a third of a
 //! 0.2 s stance without odometry.
 //!
+//! # Touchdown, vertically: the settle is 120 ms
+//!
+//! The same landing sinks the foot into the contact over its first 20 ms and then rebounds it (the
+//! sphere centre's mean z velocity, mm/s, exp1 and exp2 in MuJoCo, the heavy payload alike):
+//!
+//! ```text
+//!            0–10 ms   10–20 ms   20–40 ms   40–80 ms   80–120 ms   120–160 ms   160–200 ms
+//! exp1        −859      −241        +59       +120        +47          +7           −6
+//! exp2        −810      −244        +46       +109        +48         +10           −5
+//! ```
+//!
+//! Counted as still after 40 ms, the rising foot reads as the base sinking: the vertical velocity came out
+//! −42 / −38 mm/s on average walking exp1 (robot 1 / 2), −29 / −27 mm/s over exp2; 80 ms left −13 / −9,
+//! 120 ms leaves −4 / +3 (`host-sim/tests/estimator_mujoco.rs`), the horizontal drift as good or better
+//! (0.02 cm/s in place, 0.24–0.31 cm/s walking). Through the Go2 runtime that bias had the NMPC and the
+//! WBCs see a team sinking at 4–5 cm/s that was not: exp2's 11.2 kg team slid sideways and fell past the
+//! goal, where with MuJoCo's true vertical velocity put into the estimate, or the 120 ms settle, it held
+//! (`tandem-sim run --plant mujoco --estimate`, the runtime's estimation in lockstep). While no settled
+//! foot is down (the first 120 ms of each trot phase) the IMU carries the velocity alone.
+//!
 //! Neglected: the IMU's tangential acceleration `α × r_imu` (zero with the
 //! IMU at the base origin, the default), slipping feet. The filter never panics: bad input is an [`EstimatorError`] and leaves the estimate
 //! unchanged.
@@ -136,9 +156,9 @@ pub struct EstimatorParams {
     /// radius). Walking feet roll: ignoring it under-reads the speed.
     pub rolling_radius: f64,
     /// Time a foot must have been reported in stance before it joins the leg odometry and the height
-    /// correction, s (0: from its first stance sample). A foot landing is still moving while its force
-    /// sensor already reads contact: it sinks and slides until the contact has taken it (see the module
-    /// docs for what that did to the estimate).
+    /// correction, s (0: from its first stance sample; default 0.12). A foot landing is still moving while
+    /// its force sensor already reads contact: it sinks, slides and rebounds until the contact has taken it
+    /// (see the module docs for what that did to the estimate).
     pub touchdown_settle: f64,
     /// The fusion of an absolute pose source ([`SrbEstimator::fuse`]) and the growth of the position's
     /// uncertainty without one.
@@ -155,7 +175,7 @@ impl Default for EstimatorParams {
             max_dt: 0.1,
             quaternion_tolerance: 1e-2,
             rolling_radius: 0.0,
-            touchdown_settle: 0.04,
+            touchdown_settle: 0.12,
             localization: LocalizationParams::default(),
         }
     }
