@@ -282,7 +282,14 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
                 bar.set_position(done);
             };
             let result = match plant.as_str() {
-                "srb" => tandem_sim::run::run(&sc, &mut tick)?,
+                "srb" => {
+                    anyhow::ensure!(
+                        plan_delay_ms == 0.0 && !estimate,
+                        "--plan-delay-ms and --estimate need --plant mujoco (the SRB plant has no \
+                         whole-body controllers, nor sensors to estimate from)"
+                    );
+                    tandem_sim::run::run(&sc, &mut tick)?
+                }
                 #[cfg(feature = "mujoco")]
                 "mujoco" => {
                     let options = tandem_sim::mujoco::plant::LoopOptions {

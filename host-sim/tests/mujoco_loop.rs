@@ -203,7 +203,11 @@ fn exp2_in_mujoco_with_plans_a_solve_late() {
 #[test]
 fn a_plan_delay_of_a_period_or_more_is_refused() {
     for bad in [1.0 / 60.0, -0.001, f64::NAN] {
-        let e = run_mujoco(&shipped("exp1"), bad, &mut |_, _| {})
+        let options = LoopOptions {
+            plan_delay: bad,
+            ..LoopOptions::default()
+        };
+        let e = run_mujoco(&shipped("exp1"), options, &mut |_, _| {})
             .err()
             .expect("refused");
         assert!(e.to_string().contains("--plan-delay-ms"), "{e}");

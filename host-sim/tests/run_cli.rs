@@ -162,6 +162,24 @@ fn bad_scenarios_fail_with_a_message_not_a_panic() {
     );
 }
 
+/// The lockstep loop's runtime options are the full-order plant's: with the SRB plant they are refused by
+/// name, not ignored.
+#[test]
+fn the_runtime_options_are_refused_on_the_srb_plant() {
+    for flags in [&["--estimate"][..], &["--plan-delay-ms", "10"][..]] {
+        let mut args = vec!["run", "host-sim/scenarios/exp1.toml", "--quiet", "--no-plots"];
+        args.extend_from_slice(flags);
+        let out = Command::new(env!("CARGO_BIN_EXE_tandem-sim"))
+            .current_dir(root())
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
+        assert!(err.contains("need --plant mujoco") && !err.contains("panicked"), "{err}");
+    }
+}
+
 /// A small sweep: one row per run in the CSV, the rates and the heaviest payload in sweep.json, the plots.
 #[test]
 fn sweep_writes_rates_and_the_heaviest_payload() {

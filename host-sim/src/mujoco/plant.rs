@@ -216,8 +216,8 @@ impl TeamPlant for MujocoPlant {
                 let q = self.sim.robot_state(i).q;
                 for (j, qj) in q.iter().enumerate() {
                     let m = self.desc.joint(j).margin(*qj);
-                    // A NaN margin stays (`<` is false for it; the finite check below ends the run).
-                    if !(m >= self.joint_margin[i]) {
+                    // A NaN margin stays (the finite check below ends the run).
+                    if m.is_nan() || m < self.joint_margin[i] {
                         self.joint_margin[i] = m;
                     }
                 }
