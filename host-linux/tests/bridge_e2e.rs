@@ -565,11 +565,11 @@ fn exp1_reached_and_held_for_30_s_with_the_pose_source() {
 /// exp1 end to end with the pose source dropped 8 s into the bridge's run (about 5 s into the walk): the
 /// robots see it lost, run on leg odometry alone with a growing uncertainty and margin, and the run ends in
 /// a hold (at the goal or where the uncertainty stopped it), never in a breach of MuJoCo's true margin.
+/// Measured in 5 of 5 runs (AMD EPYC): hold at the goal at 18.7–19.0 s, the estimate within 2.5 cm with
+/// the source and 4.5 cm after, robot 1's σ 3 mm → 5 cm, MuJoCo's min h 5.6–5.8 cm. With the former 40 ms
+/// touchdown settle robot 1 faulted on a joint limit 2.5 s into the hold in 3 of 5 (the estimate's
+/// vertical-velocity bias, `tandem_core::control::estimator`).
 #[test]
-#[ignore = "known defect, issue 12: in 3 of 5 runs robot 1, on leg odometry alone, and its localized partner \
-            disagree by centimetres (7 cm in one) about the rigid mounts' distance, the NMPC's coupling rows pull \
-            to close it and, holding at the goal, the robot slides sideways onto a joint limit (README); run \
-            with `-- --ignored`"]
 fn a_pose_source_dropped_mid_run_ends_in_a_hold_never_in_a_breach() {
     let Some(Exp1 {
         summary, tel, error, ..
