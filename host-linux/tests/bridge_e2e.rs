@@ -54,8 +54,8 @@ stamp_clock = "monotonic"
 
 /// A runtime configuration for the bridge's domains, in `dir`: each robot fuses the bridge's LiDAR
 /// odometry, as a deployed team would its localization.
-fn config(dir: &Path, domains: [u16; 2], stale_ms: f64) -> PathBuf {
-    let scenario = root().join("host-sim/scenarios/exp1.toml");
+fn config(dir: &Path, scenario: &str, domains: [u16; 2], stale_ms: f64) -> PathBuf {
+    let scenario = shipped(scenario);
     let pose = POSE_SOURCE;
     let text = format!(
         r#"scenario = "{}"
@@ -90,9 +90,16 @@ struct Run {
     dir: tempfile::TempDir,
 }
 
-/// Starts the bridge (with `bridge_args`) and then the runtime for `runtime_s` seconds.
+/// The shipped scenario `name`'s file.
+fn shipped(name: &str) -> PathBuf {
+    root().join(format!("host-sim/scenarios/{name}.toml"))
+}
+
+/// Starts the bridge on the shipped scenario `scenario` (with `bridge_args`) and then the runtime for
+/// `runtime_s` seconds.
 fn start(
     bin: &Path,
+    scenario: &str,
     domains: [u16; 2],
     (bridge_s, runtime_s): (f64, f64),
     stale_ms: f64,
@@ -101,7 +108,7 @@ fn start(
     let dir = tempfile::tempdir().unwrap();
     let mut b = Command::new(bin);
     b.arg("bridge")
-        .arg(root().join("host-sim/scenarios/exp1.toml"))
+        .arg(shipped(scenario))
         .args(["--plant", "mujoco", "--quiet"])
         .args(["--domains", &format!("{},{}", domains[0], domains[1])])
         .args(["--duration", &bridge_s.to_string()])
@@ -111,7 +118,7 @@ fn start(
     let bridge = Proc::spawn("tandem-sim bridge", b);
     let mut r = Command::new(env!("CARGO_BIN_EXE_tandem-go2"));
     r.arg("run")
-        .arg(config(dir.path(), domains, stale_ms))
+        .arg(config(dir.path(), scenario, domains, stale_ms))
         .args(["--duration", &runtime_s.to_string()])
         .arg("--out")
         .arg(dir.path().join("runtime"));
@@ -301,10 +308,10 @@ fn bridge_damping(log: &[Value], from_ns: f64) -> [f64; 2] {
 /// bridge and runtime durations, s.
 const HELD_RUN_S: (f64, f64) = (64.0, 60.0);
 
-/// What an exp1 run gave: the runtime's summary and log, the bridge's summary, the payload estimate's error
+/// What a mission's run gave: the runtime's summary and log, the bridge's summary, the payload estimate's error
 /// over the NMPC's lead ([`estimate_error`]) and MuJoCo's payload distance to the goal when the runtime
 /// stopped (the bridge's summary says where it ended after the robots were damped and sat down).
-struct Exp1 {
+struct Mission {
     summary: Value,
     tel: Telemetry,
     bridge: Value,
@@ -312,12 +319,12 @@ struct Exp1 {
     distance_at_stop: f64,
 }
 
-/// What every exp1 run must show (the runtime's summary and log, the bridge's summary and log): it went
+/// What every mission's run must show (the runtime's summary and log, the bridge's summary and log): it went
 /// through its start sequence and ended by its duration without a fault, the NMPC led for at least
 /// `following_s`, both robots stayed up, every body stayed clear in MuJoCo's truth, every command was good.
 /// Returns the estimate's error over the NMPC's lead (below) and MuJoCo's payload distance to the goal at
 /// the runtime's stop.
-fn healthy_exp1_run(
+fn healthy_run(
     summary: &Value,
     tel: &Telemetry,
     bridge: &Value,
@@ -376,25 +383,26 @@ fn healthy_exp1_run(
     (estimate_error(tel, &states), distance_at_stop)
 }
 
-/// An exp1 run of the bridge and the runtime (`start`'s arguments), waited for (the runtime's and the
-/// bridge's summaries printed) and checked by `healthy_exp1_run` for `following_s`. `None` (the test skips)
+/// A run of the bridge and the runtime on a shipped scenario (`start`'s arguments), waited for (the runtime's and the
+/// bridge's summaries printed) and checked by `healthy_run` for `following_s`. `None` (the test skips)
 /// without a bridge.
-fn exp1_run(
+fn mission_run(
+    scenario: &str,
     domains: [u16; 2],
     durations: (f64, f64),
     stale_ms: f64,
     bridge_args: &[&str],
     following_s: f64,
-) -> Option<Exp1> {
+) -> Option<Mission> {
     let bin = bridge_bin()?;
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut run = start(&bin, domains, durations, stale_ms, bridge_args);
+    let mut run = start(&bin, scenario, domains, durations, stale_ms, bridge_args);
     let limit = Duration::from_secs_f64(durations.0 + 60.0);
     let (summary, tel) = finish_runtime(&mut run, limit);
     let (bridge, log) = finish_bridge(&mut run, limit);
     eprintln!("runtime summary: {summary:#}\nbridge summary: {bridge:#}");
-    let (error, distance_at_stop) = healthy_exp1_run(&summary, &tel, &bridge, &log, following_s);
-    Some(Exp1 {
+    let (error, distance_at_stop) = healthy_run(&summary, &tel, &bridge, &log, following_s);
+    Some(Mission {
         summary,
         tel,
         bridge,
@@ -513,12 +521,12 @@ fn event_time(tel: &Telemetry, kind: &str) -> Option<f64> {
 /// MuJoCo's truth, the payload's estimate within 5 cm of the truth.
 #[test]
 fn exp1_end_to_end_against_the_mujoco_bridge() {
-    let Some(Exp1 {
+    let Some(Mission {
         summary,
         bridge,
         error,
         ..
-    }) = exp1_run([81, 82], (17.0, 14.0), STALE_MS_UNTESTED, &[], 10.0)
+    }) = mission_run("exp1", [81, 82], (17.0, 14.0), STALE_MS_UNTESTED, &[], 10.0)
     else {
         return;
     };
@@ -536,13 +544,13 @@ fn exp1_end_to_end_against_the_mujoco_bridge() {
 /// within 5 cm of the truth.
 #[test]
 fn exp1_reached_and_held_for_30_s_with_the_pose_source() {
-    let Some(Exp1 {
+    let Some(Mission {
         summary,
         tel,
         error,
         distance_at_stop,
         ..
-    }) = exp1_run([81, 82], HELD_RUN_S, STALE_MS_UNTESTED, &[], 50.0)
+    }) = mission_run("exp1", [81, 82], HELD_RUN_S, STALE_MS_UNTESTED, &[], 50.0)
     else {
         return;
     };
@@ -562,6 +570,30 @@ fn exp1_reached_and_held_for_30_s_with_the_pose_source() {
     estimate_within("exp1_held_with_pose", &error, &[(hold, "hold")], 0.05);
 }
 
+/// exp2 end to end, the paper's heaviest payload: 11.2 kg in MuJoCo where the controller models 5 kg, each
+/// robot fusing the bridge's LiDAR odometry — reached and held at the goal as in-process, without a fault,
+/// every body clear in MuJoCo's truth, both trunks up. Measured (AMD EPYC): the hold from 21.2 s of the
+/// runtime's clock, MuJoCo's payload 3.5 cm from the goal at the stop, min h 4.4 cm, lowest trunk 0.249 m.
+/// Before the planner took the measured footholds robot 1 faulted on a joint limit at 10.3 s, before the
+/// 120 ms touchdown settle at 21.3–21.7 s, past the goal (README, the parity table).
+#[test]
+fn exp2s_heavy_payload_reached_and_held() {
+    let Some(Mission {
+        summary,
+        distance_at_stop,
+        ..
+    }) = mission_run("exp2", [93, 94], (34.0, 30.0), STALE_MS_UNTESTED, &[], 25.0)
+    else {
+        return;
+    };
+    assert_eq!(summary["hold_reason"], "goal", "{summary}");
+    eprintln!("MuJoCo's payload is {distance_at_stop:.3} m from the goal at the stop");
+    assert!(
+        distance_at_stop < 0.10,
+        "the payload is {distance_at_stop} m from the goal at the stop"
+    );
+}
+
 /// exp1 end to end with the pose source dropped 8 s into the bridge's run (about 5 s into the walk): the
 /// robots see it lost, run on leg odometry alone with a growing uncertainty and margin, and the run ends in
 /// a hold (at the goal or where the uncertainty stopped it), never in a breach of MuJoCo's true margin.
@@ -571,9 +603,10 @@ fn exp1_reached_and_held_for_30_s_with_the_pose_source() {
 /// vertical-velocity bias, `tandem_core::control::estimator`).
 #[test]
 fn a_pose_source_dropped_mid_run_ends_in_a_hold_never_in_a_breach() {
-    let Some(Exp1 {
+    let Some(Mission {
         summary, tel, error, ..
-    }) = exp1_run(
+    }) = mission_run(
+        "exp1",
         [83, 84],
         HELD_RUN_S,
         STALE_MS_UNTESTED,
@@ -647,6 +680,7 @@ fn injected(flag: &str, robot: &str, domains: [u16; 2], kind: &str) {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut run = start(
         &bin,
+        "exp1",
         domains,
         (7.0, 5.0),
         STALE_MS_UNTESTED,
@@ -780,7 +814,7 @@ fn killing_the_bridge_damps_the_team_within_20_ms() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     for attempt in 1..=5 {
         let domains = [87, 88];
-        let mut run = start(&bin, domains, (30.0, 7.0), STALE_MS_KILL, &[]);
+        let mut run = start(&bin, "exp1", domains, (30.0, 7.0), STALE_MS_KILL, &[]);
         let (kill_ns, first) = kill_bridge(&mut run, domains);
         let (summary, tel) = finish_runtime(&mut run, Duration::from_secs(30));
         let (i, fault) = tel.first_fault();
@@ -831,7 +865,7 @@ fn killing_the_bridge_damps_the_team_within_20_ms() {
 fn operator_stop(domains: [u16; 2], what: &str, reason: &str, act: impl FnOnce(&mut Run)) {
     let Some(bin) = bridge_bin() else { return };
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut run = start(&bin, domains, (30.0, 20.0), STALE_MS_UNTESTED, &[]);
+    let mut run = start(&bin, "exp1", domains, (30.0, 20.0), STALE_MS_UNTESTED, &[]);
     wait_until_sim(&run, 4.0);
     act(&mut run);
     let (summary, tel) = finish_runtime(&mut run, Duration::from_secs(30));

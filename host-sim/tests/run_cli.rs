@@ -176,7 +176,10 @@ fn the_runtime_options_are_refused_on_the_srb_plant() {
             .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
-        assert!(err.contains("need --plant mujoco") && !err.contains("panicked"), "{err}");
+        assert!(
+            err.contains("need --plant mujoco") && !err.contains("panicked"),
+            "{err}"
+        );
     }
 }
 
