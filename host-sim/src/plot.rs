@@ -346,15 +346,20 @@ impl Figure for FullOrderFigure<'_> {
         DB::ErrorType: 'static,
     {
         let run = self.0;
-        let trunk = |i: usize| run.series(|s| s.trunk_z.map_or(f64::NAN, |z| z[i]));
-        let heights = Panel {
-            caption: "trunk height".into(),
-            y_desc: "z (m)".into(),
-            curves: (0..ROBOTS)
-                .map(|i| Curve::solid(BODY_LABELS[i], BODY_COLORS[i], 2, trunk(i)))
-                .collect(),
-            zero_line: false,
-        };
+        // One curve per robot of a per-robot quantity of the full-order plant.
+        let per_robot =
+            |caption: &str, y_desc: &str, value: &dyn Fn(&StepRecord) -> Option<[f64; ROBOTS]>| Panel {
+                caption: caption.into(),
+                y_desc: y_desc.into(),
+                curves: (0..ROBOTS)
+                    .map(|i| {
+                        let series = run.series(|s| value(s).map_or(f64::NAN, |v| v[i]));
+                        Curve::solid(BODY_LABELS[i], BODY_COLORS[i], 2, series)
+                    })
+                    .collect(),
+                zero_line: false,
+            };
+        let heights = per_robot("trunk height", "z (m)", &|s| s.trunk_z);
         let torques = |i: usize| Panel {
             caption: format!("{} largest |torque| per joint kind", BODY_LABELS[i]),
             y_desc: "|τ| (N m)".into(),
@@ -371,14 +376,13 @@ impl Figure for FullOrderFigure<'_> {
                 .collect(),
             zero_line: false,
         };
-        let margin = |i: usize| run.series(|s| s.joint_margin.map_or(f64::NAN, |m| m[i]));
         let margins = Panel {
-            caption: "smallest joint margin to its range (the Go2 runtime faults below 0.05 rad)".into(),
-            y_desc: "margin (rad)".into(),
-            curves: (0..ROBOTS)
-                .map(|i| Curve::solid(BODY_LABELS[i], BODY_COLORS[i], 2, margin(i)))
-                .collect(),
             zero_line: true,
+            ..per_robot(
+                "smallest joint margin to its range (the Go2 runtime faults below 0.05 rad)",
+                "margin (rad)",
+                &|s| s.joint_margin,
+            )
         };
         let panels = [heights, margins, torques(0), torques(1)];
         draw_panels(
