@@ -200,6 +200,33 @@ fn exp2_in_mujoco_with_plans_a_solve_late() {
     carried("exp2", 0.012);
 }
 
+/// exp2 with the controllers on the Go2 runtime's estimation (`run --estimate`: leg odometry and the IMU
+/// from the bridge's sensor sample, no pose source) instead of MuJoCo's truth: both robots up, no joint
+/// near its limit, the team at the goal and holding there; MuJoCo's true margin is breached by no more than
+/// the estimate is off (the lockstep loop has no estimation margin). Measured: held from 18.5 s, 6.3 cm from
+/// the goal (the odometry's drift), min h −1.0 cm with the estimate up to 6.3 cm off. With the former 40 ms
+/// touchdown settle robot 1 fell at 16.7 s, as it did through the runtime.
+#[test]
+fn exp2_in_mujoco_on_the_runtimes_estimate() {
+    let options = LoopOptions {
+        estimate: true,
+        ..LoopOptions::default()
+    };
+    let out = run_mujoco(&shipped("exp2"), options, &mut |_, _| {}).unwrap();
+    assert_up_and_within_limits(&out, 0.18);
+    let sum = &out.summary;
+    assert!(sum.reached_goal, "{sum:?}");
+    assert!(sum.held_at_s.is_some(), "never held: {sum:?}");
+    let off = out
+        .steps
+        .iter()
+        .flat_map(|s| (0..2).map(move |b| (s.x_meas[b][0] - s.x[b][0]).hypot(s.x_meas[b][1] - s.x[b][1])))
+        .fold(0.0, f64::max);
+    let min_h = sum.min_h_m.unwrap();
+    println!("exp2 on the estimate: min h {min_h:.3} m, the estimate up to {off:.3} m off");
+    assert!(min_h >= -off, "min h {min_h} m, the estimate at most {off} m off");
+}
+
 #[test]
 fn a_plan_delay_of_a_period_or_more_is_refused() {
     for bad in [1.0 / 60.0, -0.001, f64::NAN] {
