@@ -55,7 +55,7 @@ stamp_clock = "monotonic"
 /// A runtime configuration for the bridge's domains, in `dir`: each robot fuses the bridge's LiDAR
 /// odometry, as a deployed team would its localization.
 fn config(dir: &Path, scenario: &str, domains: [u16; 2], stale_ms: f64) -> PathBuf {
-    let scenario = shipped(scenario);
+    let scenario = tandem_testkit::shipped_scenario(scenario);
     let pose = POSE_SOURCE;
     let text = format!(
         r#"scenario = "{}"
@@ -90,11 +90,6 @@ struct Run {
     dir: tempfile::TempDir,
 }
 
-/// The shipped scenario `name`'s file.
-fn shipped(name: &str) -> PathBuf {
-    root().join(format!("host-sim/scenarios/{name}.toml"))
-}
-
 /// Starts the bridge on the shipped scenario `scenario` (with `bridge_args`) and then the runtime for
 /// `runtime_s` seconds.
 fn start(
@@ -108,7 +103,7 @@ fn start(
     let dir = tempfile::tempdir().unwrap();
     let mut b = Command::new(bin);
     b.arg("bridge")
-        .arg(shipped(scenario))
+        .arg(tandem_testkit::shipped_scenario(scenario))
         .args(["--plant", "mujoco", "--quiet"])
         .args(["--domains", &format!("{},{}", domains[0], domains[1])])
         .args(["--duration", &bridge_s.to_string()])

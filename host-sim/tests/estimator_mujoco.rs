@@ -22,19 +22,13 @@
 //! the rolling-radius calibration had hidden most of the bias there).
 #![cfg(feature = "mujoco")]
 
-use std::path::Path;
 use tandem_core::control::estimator::EstimatorParams;
 use tandem_core::robot::RobotDescription;
 use tandem_mission::scenario::Scenario;
 use tandem_sim::mujoco::odometry::{drift, run};
 
 fn shipped(name: &str) -> Scenario {
-    Scenario::read(
-        &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("scenarios")
-            .join(format!("{name}.toml")),
-    )
-    .unwrap()
+    Scenario::read(&tandem_testkit::shipped_scenario(name)).unwrap()
 }
 
 /// The runtime's estimator (`tandem-go2`'s defaults: geometric rolling radius, 120 ms touchdown settle).

@@ -4,7 +4,6 @@
 //! trunk bodies, torques as applied to MuJoCo's motors.
 #![cfg(feature = "mujoco")]
 
-use std::path::Path;
 use tandem_core::control::safety::SafetyLimits;
 use tandem_core::robot::{RobotDescription, LEGS};
 use tandem_mission::scenario::Scenario;
@@ -12,12 +11,7 @@ use tandem_sim::mujoco::plant::{run_mujoco, LoopOptions};
 use tandem_sim::run::RunOutput;
 
 fn shipped(name: &str) -> Scenario {
-    Scenario::read(
-        &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("scenarios")
-            .join(format!("{name}.toml")),
-    )
-    .unwrap()
+    Scenario::read(&tandem_testkit::shipped_scenario(name)).unwrap()
 }
 
 fn simulate(s: &Scenario) -> RunOutput {

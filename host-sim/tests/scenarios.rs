@@ -1,19 +1,12 @@
 //! The shipped scenarios in closed loop (SRB plant, NMPC at 60 Hz), and scenario files that must be refused
 //! or flagged. Full durations: the runs take a few seconds each in the optimized test profile.
 
-use std::path::{Path, PathBuf};
 use tandem_mission::scenario::Scenario;
 use tandem_sim::record::StepRecord;
 use tandem_sim::run::{run, RunOutput, Summary};
 
-fn scenario_path(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("scenarios")
-        .join(format!("{name}.toml"))
-}
-
 fn shipped(name: &str) -> Scenario {
-    Scenario::read(&scenario_path(name)).unwrap()
+    Scenario::read(&tandem_testkit::shipped_scenario(name)).unwrap()
 }
 
 fn simulate(s: &Scenario) -> RunOutput {

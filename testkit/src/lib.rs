@@ -19,6 +19,11 @@ pub fn root() -> PathBuf {
         .to_path_buf()
 }
 
+/// The file of the shipped scenario `name` (`host-sim/scenarios/<name>.toml`).
+pub fn shipped_scenario(name: &str) -> PathBuf {
+    root().join("host-sim/scenarios").join(format!("{name}.toml"))
+}
+
 /// Whether CI asked for every cross-check to run (`CI_REQUIRE_PIN=1`).
 pub fn ci_requires_all() -> bool {
     std::env::var("CI_REQUIRE_PIN").as_deref() == Ok("1")
