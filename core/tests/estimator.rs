@@ -384,7 +384,8 @@ fn the_body_state_is_the_estimated_base_with_the_samples_joints() {
     for k in 1..=(t / DT).round() as usize {
         est.update(DT, &s.measurement(k as f64 * DT)).unwrap();
     }
-    let m = s.measurement(t);
+    let mut m = s.measurement(t);
+    m.stance = [true, false, true, true];
     let body = est.body_state(&m).unwrap();
     let tr = s.traj.at(t);
     let r = rotation(tr.theta);
@@ -408,7 +409,7 @@ fn the_body_state_is_the_estimated_base_with_the_samples_joints() {
         assert_eq!(body.v[3 + k], m.gyro[k]);
     }
     assert_eq!(body.v[6..], m.dq[..]);
-    let contacts = body.stance_contacts(&[true, false, true, true]);
+    let contacts = body.stance_contacts();
     assert!(contacts[1].is_none());
     for l in [0, 2, 3] {
         for c in 0..3 {

@@ -213,8 +213,7 @@ impl RobotLoop {
                 }
                 let step = sample_interval(run.last.map(|(prev, _)| prev.tick), s.tick)
                     .unwrap_or((tick - run.estimated_at).max(1) as f64 * dt);
-                let stance = stance(&s);
-                let m = measurement(&s, stance);
+                let m = measurement(&s, stance(&s));
                 match estimator.update(step, &m) {
                     Ok(_) => {
                         if let Some(pose) = &mut self.pose {
@@ -227,7 +226,7 @@ impl RobotLoop {
                                     t,
                                     x: *estimator.state(),
                                     position_std: estimator.localization().position_std(),
-                                    feet: body.stance_contacts(&stance),
+                                    feet: body.stance_contacts(),
                                 });
                                 run.body = Some(body);
                             }

@@ -228,15 +228,17 @@ pub struct BodyState {
     pub v: [f64; NV],
     /// The foot spheres' centres, world, [`LEGS`] order.
     pub feet: [V3<f64>; 4],
+    /// The sample's stance feet.
+    pub stance: [bool; 4],
     foot_radius: f64,
 }
 
 impl BodyState {
-    /// The contact points (the spheres' bottoms on flat ground, world) of the feet in `stance`, `None` for
-    /// the others.
-    pub fn stance_contacts(&self, stance: &[bool; 4]) -> [Option<V3<f64>>; 4] {
+    /// The contact points (the spheres' bottoms on flat ground, world) of the stance feet, `None` for the
+    /// others.
+    pub fn stance_contacts(&self) -> [Option<V3<f64>>; 4] {
         core::array::from_fn(|l| {
-            stance[l].then(|| vec3::sub(self.feet[l], V3::new(0.0, 0.0, self.foot_radius)))
+            self.stance[l].then(|| vec3::sub(self.feet[l], V3::new(0.0, 0.0, self.foot_radius)))
         })
     }
 }
@@ -371,8 +373,8 @@ impl SrbEstimator {
         self.quaternion
     }
 
-    /// The whole-body state of the last update with the encoders and gyroscope of `m` (the sample it was
-    /// given): the frame a whole-body controller must work in for its targets to be the plan's.
+    /// The whole-body state of the last update with the encoders, gyroscope and stance of `m` (the sample
+    /// it was given): the frame a whole-body controller must work in for its targets to be the plan's.
     pub fn body_state(&self, m: &EstimatorMeasurement) -> Result<BodyState, EstimatorError> {
         let mut q = [0.0; NQ];
         q[..3].copy_from_slice(self.p_base.as_slice());
@@ -390,6 +392,7 @@ impl SrbEstimator {
             q,
             v,
             feet: LEGS.map(|l| kin.foot(l)),
+            stance: m.stance,
             foot_radius: self.foot_radius,
         })
     }

@@ -54,7 +54,6 @@ pub struct Estimation {
     /// The previous sample's time and true trunk velocities.
     previous: Option<(f64, [V3<f64>; ROBOTS])>,
     body: [Option<BodyState>; ROBOTS],
-    stance: [[bool; LEGS]; ROBOTS],
 }
 
 impl Estimation {
@@ -70,7 +69,6 @@ impl Estimation {
             estimators: [e; ROBOTS],
             previous: None,
             body: [None; ROBOTS],
-            stance: [[false; LEGS]; ROBOTS],
         })
     }
 
@@ -78,8 +76,14 @@ impl Estimation {
     /// the robot stands, with a first sample of the robots standing on all feet (`dt` the sampling period):
     /// the NMPC's first tick has an estimate to start from.
     pub fn start(&mut self, sim: &TeamSim, dt: f64) -> Result<()> {
-        self.previous = None;
-        self.sample(sim, &[[true; LEGS]; ROBOTS], dt)
+        for (i, e) in self.estimators.iter_mut().enumerate() {
+            e.reset(&sim.robot_srb_state(i))
+                .map_err(|e| anyhow::anyhow!("estimator of robot {}: {e:?}", i + 1))?;
+        }
+        // At rest: the previous sample `dt` earlier at the same velocities.
+        let v = core::array::from_fn(|i| sim.robot_state(i).base.lin_vel);
+        self.previous = Some((sim.time() - dt, v));
+        self.sample(sim, &[[true; LEGS]; ROBOTS])
     }
 
     /// Takes every robot's sample at the simulation's time, the gait's contacts those of `plans` at that
@@ -90,30 +94,22 @@ impl Estimation {
         if self.previous.is_some_and(|(t_prev, _)| t <= t_prev) {
             return Ok(());
         }
-        self.sample(sim, &core::array::from_fn(|i| plans[i].contact_at(t)), 0.0)
+        self.sample(sim, &core::array::from_fn(|i| plans[i].contact_at(t)))
     }
 
-    /// One sample of every robot with the gait's `contacts`; the first after [`Estimation::start`] resets
-    /// the estimators and integrates over `dt`.
-    fn sample(&mut self, sim: &TeamSim, contacts: &[[bool; LEGS]; ROBOTS], dt: f64) -> Result<()> {
+    /// One sample of every robot with the gait's `contacts`, integrated since the previous one.
+    fn sample(&mut self, sim: &TeamSim, contacts: &[[bool; LEGS]; ROBOTS]) -> Result<()> {
         let t = sim.time();
         let truth_v: [V3<f64>; ROBOTS] = core::array::from_fn(|i| sim.robot_state(i).base.lin_vel);
-        let (dt, v_prev) = match self.previous {
-            Some((t_prev, v)) => (t - t_prev, v),
-            None => {
-                for (i, e) in self.estimators.iter_mut().enumerate() {
-                    e.reset(&sim.robot_srb_state(i))
-                        .map_err(|e| anyhow::anyhow!("estimator of robot {}: {e:?}", i + 1))?;
-                }
-                (dt, truth_v)
-            }
+        let Some((t_prev, v_prev)) = self.previous else {
+            anyhow::bail!("the estimation was not started");
         };
+        let dt = t - t_prev;
         for i in 0..ROBOTS {
             let m = measurement(sim, i, &contacts[i], v_prev[i], dt);
             let e = &mut self.estimators[i];
             let body = e.update(dt, &m).and_then(|_| e.body_state(&m));
             self.body[i] = Some(body.map_err(|e| anyhow::anyhow!("estimator of robot {}: {e:?}", i + 1))?);
-            self.stance[i] = m.stance;
         }
         self.previous = Some((t, truth_v));
         Ok(())
@@ -137,6 +133,6 @@ impl Estimation {
     /// The contact points of every robot's stance feet at the last sample (as the runtime hands them to
     /// the planner).
     pub fn stance_contacts(&self) -> [[Option<V3<f64>>; LEGS]; ROBOTS] {
-        core::array::from_fn(|i| self.body[i].map_or([None; LEGS], |b| b.stance_contacts(&self.stance[i])))
+        core::array::from_fn(|i| self.body[i].map_or([None; LEGS], |b| b.stance_contacts()))
     }
 }

@@ -189,13 +189,11 @@ impl TeamPlant for MujocoPlant {
         let mut steps = 0;
         while self.sim.time() < end - 0.5 * dt {
             if self.sim.time() >= self.next_wbc - 0.5 * dt {
-                match &self.previous {
-                    Some(previous) if self.sim.time() < takes_effect - 0.5 * dt => {
-                        let previous = *previous;
-                        self.control(&previous)?
-                    }
-                    _ => self.control(&plans)?,
-                }
+                let active = match self.previous {
+                    Some(previous) if self.sim.time() < takes_effect - 0.5 * dt => previous,
+                    _ => plans,
+                };
+                self.control(&active)?;
                 self.next_wbc = self.sim.time() + WBC_DT;
             }
             let tau = self.torques();
