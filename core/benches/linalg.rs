@@ -5,8 +5,10 @@
 //!   capacity `NF` = 24) factored and solved against `Ŝ` (36 columns), as `kkt.rs` does; nalgebra's
 //!   fixed-size `Cholesky` at the exact size and at the capacity with the unused part padded by identity.
 //! * WBC null-space Cholesky: 12 × 12 (30 variables less 18 equality rows, capacity 30), one right-hand side.
-//! * Riccati products `c (+)= aᵀ b` / `a b` (`mul_tn` / `mul_nn`) against `gemm_tr` / `gemm` on `SMatrix`
-//!   (fixed) and on run-time-sized views into the capacity (`view`, `view_mut`).
+//! * Riccati products `c (+)= aᵀ b` (`gemm::mul_tn`, portable and AVX2 + FMA paths) against `gemm_tr` on
+//!   `SMatrix` (fixed) and on run-time-sized views into the capacity (`view`, `view_mut`).
+//! * The machine's FMA peak: ten independent chains of 4-wide fused multiply-adds (AVX2 + FMA), and after
+//!   criterion a table of each product's GFLOP/s and fraction of that peak.
 //! * WBC equality elimination: `DenseQp`'s Householder QR of `Aᵀ` (30 × 18) with the full `Q` and the
 //!   particular solution, against `SMatrix::qr()` with `q_tr_mul` on the identity and `tr_solve_upper_triangular`.
 //!
@@ -19,12 +21,12 @@ use criterion::Criterion;
 use nalgebra::{Cholesky, SMatrix, SVector};
 use std::hint::black_box;
 use std::time::Duration;
-use tandem_core::math::linalg::{cholesky, cholesky_solve, cholesky_solve_cols, mul_nn, mul_tn};
+use tandem_core::math::gemm::{self, Part, Simd};
+use tandem_core::math::linalg::{cholesky, cholesky_solve, cholesky_solve_cols};
 use tandem_core::wbc::dense_qp::DenseQp;
 
 const NX: usize = 36;
 const NF: usize = 24;
-const NLAM: usize = 10;
 const NW: usize = 30;
 const NE: usize = 18;
 const NI: usize = 44;
@@ -200,7 +202,10 @@ fn riccati_tn<const M: usize, const CA: usize>(c: &mut Criterion, rng: &mut Lcg,
     }
     let p: [[f64; NX]; NX] = block(rng, NX, NX);
     let mut out = [[0.0; NX]; CA];
-    mul_tn(M, NX, NX, &a, &p, &mut out, false);
+    gemm::mul_tn(Simd::Portable, Part::Full, M, NX, NX, &a, &p, &mut out, false);
+    let mut fast = [[0.0; NX]; CA];
+    gemm::mul_tn(Simd::detect(), Part::Full, M, NX, NX, &a, &p, &mut fast, false);
+    close(&fast[..M], &to_na::<M, NX, NX>(&out), "tn paths");
     // Fixed at the exact size.
     let a_fix: SMatrix<f64, NX, M> = to_na(&a);
     let p_na: SMatrix<f64, NX, NX> = to_na(&p);
@@ -217,19 +222,23 @@ fn riccati_tn<const M: usize, const CA: usize>(c: &mut Criterion, rng: &mut Lcg,
 
     let name = format!("riccati_tn_{M}x{NX}x{NX}{}", if sparse { "_sparse" } else { "" });
     let mut g = c.benchmark_group(name);
-    g.bench_function("linalg", |b| {
-        b.iter(|| {
-            mul_tn(
-                M,
-                NX,
-                NX,
-                black_box(&a),
-                black_box(&p),
-                black_box(&mut out),
-                false,
-            )
-        })
-    });
+    for simd in [Simd::Portable, Simd::detect()] {
+        g.bench_function(format!("gemm_{simd:?}"), |b| {
+            b.iter(|| {
+                gemm::mul_tn(
+                    simd,
+                    Part::Full,
+                    M,
+                    NX,
+                    NX,
+                    black_box(&a),
+                    black_box(&p),
+                    black_box(&mut out),
+                    false,
+                )
+            })
+        });
+    }
     g.bench_function("nalgebra_fixed", |b| {
         b.iter(|| black_box(&mut c_fix).gemm_tr(1.0, black_box(&a_fix), black_box(&p_na), 0.0))
     });
@@ -241,59 +250,6 @@ fn riccati_tn<const M: usize, const CA: usize>(c: &mut Criterion, rng: &mut Lcg,
                 &black_box(&a_cap).view((0, 0), (NX, m)),
                 black_box(&p_na),
                 0.0,
-            )
-        })
-    });
-    g.finish();
-}
-
-/// `B' += B_λ T_v`: `c[..NX][..nv] += a[..NX][..NLAM] · b[..NLAM][..nv]` (`mul_nn` in the coupling
-/// elimination), `nv = NF`.
-fn riccati_nn(c: &mut Criterion, rng: &mut Lcg) {
-    let a: [[f64; NLAM]; NX] = block(rng, NX, NLAM);
-    let bm: [[f64; NF]; NLAM] = block(rng, NLAM, NF);
-    let c0: [[f64; NF]; NX] = block(rng, NX, NF);
-    let mut out = c0;
-    mul_nn(NX, NF, NLAM, &a, &bm, &mut out, true);
-    let a_na: SMatrix<f64, NX, NLAM> = to_na(&a);
-    let b_na: SMatrix<f64, NLAM, NF> = to_na(&bm);
-    let mut c_fix: SMatrix<f64, NX, NF> = to_na(&c0);
-    c_fix.gemm(1.0, &a_na, &b_na, 1.0);
-    close(&out, &c_fix, "nn fixed");
-    let mut c_view: SMatrix<f64, NX, NF> = to_na(&c0);
-    c_view.view_mut((0, 0), (NX, NF)).gemm(
-        1.0,
-        &a_na.view((0, 0), (NX, NLAM)),
-        &b_na.view((0, 0), (NLAM, NF)),
-        1.0,
-    );
-    close(&out, &c_view, "nn view");
-
-    let mut g = c.benchmark_group(format!("riccati_nn_{NX}x{NF}x{NLAM}"));
-    g.bench_function("linalg", |b| {
-        b.iter(|| {
-            mul_nn(
-                NX,
-                NF,
-                NLAM,
-                black_box(&a),
-                black_box(&bm),
-                black_box(&mut out),
-                true,
-            )
-        })
-    });
-    g.bench_function("nalgebra_fixed", |b| {
-        b.iter(|| black_box(&mut c_fix).gemm(1.0, black_box(&a_na), black_box(&b_na), 1.0))
-    });
-    g.bench_function("nalgebra_view", |b| {
-        b.iter(|| {
-            let (m, n, k) = black_box((NX, NF, NLAM));
-            black_box(&mut c_view).view_mut((0, 0), (m, n)).gemm(
-                1.0,
-                &black_box(&a_na).view((0, 0), (m, k)),
-                &black_box(&b_na).view((0, 0), (k, n)),
-                1.0,
             )
         })
     });
@@ -356,7 +312,103 @@ fn main() {
     riccati_tn::<12, NF>(&mut c, &mut rng, false);
     riccati_tn::<NX, NX>(&mut c, &mut rng, false);
     riccati_tn::<NX, NX>(&mut c, &mut rng, true);
-    riccati_nn(&mut c, &mut rng);
     wbc_qr(&mut c, &mut rng);
     c.final_summary();
+    rates(&mut rng);
+}
+
+/// Multiply-adds per second of ten independent 4-wide FMA chains: what one core can issue.
+#[cfg(target_arch = "x86_64")]
+fn fma_peak_gflops() -> Option<f64> {
+    use std::arch::x86_64::{_mm256_fmadd_pd, _mm256_set1_pd, _mm256_storeu_pd};
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn chains(n: usize) -> f64 {
+        let (a, b) = (_mm256_set1_pd(0.999_999), _mm256_set1_pd(1e-9));
+        let mut acc = [_mm256_set1_pd(1.0); 10];
+        for _ in 0..n {
+            for x in acc.iter_mut() {
+                *x = _mm256_fmadd_pd(*x, a, b);
+            }
+        }
+        let mut out = [0.0; 4];
+        let mut sum = 0.0;
+        for x in acc {
+            // SAFETY: `out` holds four values.
+            unsafe { _mm256_storeu_pd(out.as_mut_ptr(), x) };
+            sum += out.iter().sum::<f64>();
+        }
+        sum
+    }
+    if Simd::detect() != Simd::Avx2Fma {
+        return None;
+    }
+    let n = 20_000_000;
+    let best = (0..5)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            // SAFETY: the CPU has AVX2 and FMA (detected above).
+            black_box(unsafe { chains(black_box(n)) });
+            t.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min);
+    Some(2.0 * 4.0 * 10.0 * n as f64 / best / 1e9)
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn fma_peak_gflops() -> Option<f64> {
+    None
+}
+
+/// The products' GFLOP/s (2 flops per multiply-add, best of five runs of 2,000) and their fraction of the
+/// FMA peak, printed after criterion.
+fn rates(rng: &mut Lcg) {
+    let peak = fma_peak_gflops();
+    match peak {
+        Some(p) => println!("FMA peak (10 chains of 4-wide FMA, one core): {p:.1} GFLOP/s"),
+        None => println!("FMA peak: no AVX2 + FMA on this CPU"),
+    }
+    let a: [[f64; NX]; NX] = block(rng, NX, NX);
+    let p: [[f64; NX]; NX] = block(rng, NX, NX);
+    let mut out = [[0.0; NX]; NX];
+    println!(
+        "{:<28} {:>9} {:>9} {:>8}",
+        "dense product", "us", "GFLOP/s", "of peak"
+    );
+    for (m, part) in [(NF, Part::Full), (NX, Part::Full), (NX, Part::Upper)] {
+        for simd in [Simd::Portable, Simd::detect()] {
+            let best = (0..5)
+                .map(|_| {
+                    let t = std::time::Instant::now();
+                    for _ in 0..2000 {
+                        gemm::mul_tn(
+                            simd,
+                            part,
+                            m,
+                            NX,
+                            NX,
+                            black_box(&a),
+                            black_box(&p),
+                            black_box(&mut out),
+                            false,
+                        );
+                    }
+                    t.elapsed().as_secs_f64() / 2000.0
+                })
+                .fold(f64::INFINITY, f64::min);
+            let fma = if part == Part::Upper {
+                NX * (NX + 1) / 2 * NX
+            } else {
+                m * NX * NX
+            };
+            let gflops = 2.0 * fma as f64 / best / 1e9;
+            let of_peak = peak.map_or(String::from("-"), |p| format!("{:.0} %", 100.0 * gflops / p));
+            println!(
+                "{:<28} {:>9.2} {:>9.1} {:>8}",
+                format!("{m}x{NX}x{NX} {part:?} {simd:?}"),
+                best * 1e6,
+                gflops,
+                of_peak
+            );
+        }
+    }
 }

@@ -18,7 +18,9 @@
 //! - [`control`]: what runs the controllers in time: gait, planner, plan following, estimation, safety;
 //! - [`wire`]: messages that cross a process boundary (Go2 low-level, Unitree RPC).
 #![cfg_attr(not(test), no_std)]
-#![forbid(unsafe_code)]
+// Unsafe code is refused everywhere but in the SIMD path of `math::gemm` (CPU feature detection and
+// intrinsics), where each block says why it holds.
+#![deny(unsafe_code)]
 
 pub mod control;
 pub mod dynamics;

@@ -1,10 +1,11 @@
 //! The `tandem-sim` command line.
 
 use anyhow::{Context, Result};
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use tandem_core::math::gemm::Simd;
 use tandem_core::model::eval::evaluate;
 use tandem_core::nmpc::{IterationLog, Nmpc, Options};
 use tandem_mission::instance::load_problem;
@@ -15,6 +16,13 @@ use tandem_sim::record::read_log;
 use tandem_sim::run::write_outputs;
 use tandem_sim::solve::{closed_loop, result_file, solve_repeated, StartFrom};
 use tandem_sim::sweep::{self, default_noise, SweepConfig};
+
+/// `solve --simd`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum SimdArg {
+    Auto,
+    Portable,
+}
 
 #[derive(Parser)]
 #[command(
@@ -72,6 +80,10 @@ enum Command {
         /// solve) and report their iterations and times.
         #[arg(long, value_name = "CYCLES")]
         closed_loop: Option<usize>,
+        /// The factorization's dense products: `auto` (the fastest this CPU runs: AVX2 + FMA where it
+        /// has them) or `portable` (the firmware's arithmetic).
+        #[arg(long, value_enum, default_value_t = SimdArg::Auto)]
+        simd: SimdArg,
     },
     /// Simulate a scenario in closed loop (SRB plant, NMPC at 60 Hz) and write its summary, log and plots.
     Run {
@@ -458,6 +470,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             json,
             trace,
             closed_loop: cycles,
+            simd,
         } => {
             let problem = load_problem(&instance)?;
             let from = match warm {
@@ -471,8 +484,13 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             let mut solver = Box::new(Nmpc::new(Options {
                 max_iter,
                 tol,
+                simd: match simd {
+                    SimdArg::Auto => Simd::detect(),
+                    SimdArg::Portable => Simd::Portable,
+                },
                 ..Options::default()
             }));
+            println!("dense products: {:?}", solver.options.simd);
             if trace {
                 solver.trace = Some(print_iteration);
             }

@@ -8,88 +8,11 @@
 //! 2 shared cores, medians of six alternating runs): its fixed-size `Cholesky` must run at the capacity,
 //! padded by identity, because `nv` varies at run time — factor and solve against 36 columns 26.2 µs here
 //! vs 56.4 at `nv` = 24, 7.19 vs 56.4 padded (17.5 exact-size) at `nv` = 12. Its `gemm_tr`/`gemm` are
-//! faster on dense operands (`aᵀ b` 24×36×36: 29.6 µs here, 20.4 fixed, 26.4 on views; 36³: 43.9 vs
-//! 28.2/36.7), but on the Riccati's forward-Euler operands, whose zero entries these skip, it is a wash
-//! (`B'ᵀ P` 19.0 vs 19.9/32.5, `A'ᵀ P` 32.7 vs 39.3/29.8), and the kernels keep their summation order.
+//! faster than row-update products, but the tiled ones of [`super::gemm`] beat both (the bench prints all
+//! three side by side).
 
 /// A block of `R` rows of capacity `C`.
 pub type Block<const R: usize, const C: usize> = [[f64; C]; R];
-
-/// `c[..m][..n] (+)= a[..m][..k] · b[..k][..n]`; `acc = false` overwrites.
-pub fn mul_nn<const CA: usize, const CB: usize, const CC: usize>(
-    m: usize,
-    n: usize,
-    k: usize,
-    a: &[[f64; CA]],
-    b: &[[f64; CB]],
-    c: &mut [[f64; CC]],
-    acc: bool,
-) {
-    for i in 0..m {
-        let ci = &mut c[i][..n];
-        if !acc {
-            ci.fill(0.0);
-        }
-        for (l, bl) in b.iter().enumerate().take(k) {
-            let ail = a[i][l];
-            if ail != 0.0 {
-                for (cij, blj) in ci.iter_mut().zip(&bl[..n]) {
-                    *cij += ail * blj;
-                }
-            }
-        }
-    }
-}
-
-/// `c[..m][..n] (+)= a[..k][..m]ᵀ · b[..k][..n]`.
-pub fn mul_tn<const CA: usize, const CB: usize, const CC: usize>(
-    m: usize,
-    n: usize,
-    k: usize,
-    a: &[[f64; CA]],
-    b: &[[f64; CB]],
-    c: &mut [[f64; CC]],
-    acc: bool,
-) {
-    if !acc {
-        for row in c.iter_mut().take(m) {
-            row[..n].fill(0.0);
-        }
-    }
-    for l in 0..k {
-        let bl = &b[l][..n];
-        for i in 0..m {
-            let ali = a[l][i];
-            if ali != 0.0 {
-                for (cij, blj) in c[i][..n].iter_mut().zip(bl) {
-                    *cij += ali * blj;
-                }
-            }
-        }
-    }
-}
-
-/// `c[i][j] += Σ_l a[l][i] b[l][j]` for `j ≥ i` only (`i, j < n`, `l < k`): the upper triangle of a
-/// product known to be symmetric, at half the cost.
-pub fn mul_tn_upper<const CA: usize, const CB: usize, const CC: usize>(
-    n: usize,
-    k: usize,
-    a: &[[f64; CA]],
-    b: &[[f64; CB]],
-    c: &mut [[f64; CC]],
-) {
-    for l in 0..k {
-        let bl = &b[l][..n];
-        for i in 0..n {
-            let ali = a[l][i];
-            if ali != 0.0 {
-                for (cij, blj) in c[i][i..n].iter_mut().zip(&bl[i..]) {
-                    *cij += ali * blj;
-                }
-            }
-        }
-    }
-}
 
 /// `out[..n][..m] = a[..m][..n]ᵀ`.
 pub fn transpose_into<const CA: usize, const CO: usize>(
@@ -523,13 +446,6 @@ mod tests {
     #[test]
     fn products_respect_active_sizes() {
         let a = [[1.0, 2.0, 9.0], [3.0, 4.0, 9.0]];
-        let b = [[5.0, 6.0], [7.0, 8.0], [9.0, 9.0]];
-        let mut c = [[0.0; 2]; 2];
-        mul_nn(2, 2, 2, &a, &b, &mut c, false);
-        assert_eq!(c, [[19.0, 22.0], [43.0, 50.0]]);
-        let mut d = [[0.0; 2]; 2];
-        mul_tn(2, 2, 2, &a, &a, &mut d, false);
-        assert_eq!(d, [[10.0, 14.0], [14.0, 20.0]]);
         let mut y = [0.0; 3];
         mul_tv(2, 3, &a, &[1.0, 1.0], &mut y, false);
         assert_eq!(y, [4.0, 6.0, 18.0]);

@@ -15,10 +15,10 @@
 
 use super::layout::{barrier_row, lambda_index, StageLayout, FEET, FRICTION_ROWS, NF, NLAM, NR, NRF};
 use super::stage::{friction_rows, planar_indices, StageJacobians, StageRows};
+use crate::math::gemm::{self, Part, Simd};
 use crate::math::linalg::{
-    cholesky, cholesky_solve_cols, cholesky_solve_packed, lu, lu_solve, lu_solve_cols, lu_solve_t, mul_nn,
-    mul_nv, mul_sym_packed_v, mul_tn, mul_tn_upper, mul_tv, pack_lower, pack_upper, packed_len,
-    transpose_into, unpack_symmetric,
+    cholesky, cholesky_solve_cols, cholesky_solve_packed, lu, lu_solve, lu_solve_cols, lu_solve_t, mul_nv,
+    mul_sym_packed_v, mul_tv, pack_lower, pack_upper, packed_len, transpose_into, unpack_symmetric,
 };
 use crate::model::barrier::BODIES;
 use crate::model::coupling::NPHI;
@@ -37,14 +37,14 @@ struct StageFactor {
     /// The diagonal blocks of the state Jacobian `A`, one per body: each body's dynamics depends on its own
     /// state only (the bodies interact through the wrench inputs and the coupling rows), whatever the
     /// integrator, so `A` has no other entries. The reduced `A' = A + B_λ T_x` is dense and is not kept:
-    /// the factorization forms it where it needs it ([`StageFactor::ap_row`]), a right-hand side applies it
+    /// the factorization forms it in the caller's Jacobian block ([`StageFactor::eliminate_wrenches`]), a right-hand side applies it
     /// through its factors ([`StageFactor::ap_mul`], [`StageFactor::ap_t_mul`]). Stage 0 has neither (its
     /// state is fixed: `dx₀ = 0`).
     a: [[[f64; NX_SRB]; NX_SRB]; BODIES],
     /// Reduced input matrix `B' = B_v + B_λ T_v`.
     bp: [[f64; NF]; NX],
-    /// `B_λ`, the wrench columns of `B`.
-    bl: [[f64; NLAM]; NX],
+    /// `B_λᵀ`: the wrench columns of `B`, stored as rows (the products with it then run along rows).
+    blt: [[f64; NX]; NLAM],
     /// The wrench elimination `dλ = T_x dx + T_v dv + t` (`t` is per right-hand side).
     tx: [[f64; NX]; NLAM],
     tv: [[f64; NF]; NLAM],
@@ -67,7 +67,7 @@ impl StageFactor {
     const ZERO: StageFactor = StageFactor {
         a: [[[0.0; NX_SRB]; NX_SRB]; BODIES],
         bp: [[0.0; NF]; NX],
-        bl: [[0.0; NLAM]; NX],
+        blt: [[0.0; NX]; NLAM],
         tx: [[0.0; NX]; NLAM],
         tv: [[0.0; NF]; NLAM],
         dl: [[0.0; NLAM]; NLAM],
@@ -84,6 +84,7 @@ impl StageFactor {
     /// past stage 0).
     fn eliminate_wrenches(
         &mut self,
+        simd: Simd,
         layout: &StageLayout,
         jac: &mut StageJacobians,
         has_state: bool,
@@ -113,7 +114,7 @@ impl StageFactor {
         lu_solve_cols(NLAM, nv, &self.dl, &self.piv, &mut self.tv);
         for i in 0..NX {
             for j in 0..NLAM {
-                self.bl[i][j] = jac.b[i][lambda_index(j)];
+                self.blt[j][i] = jac.b[i][lambda_index(j)];
             }
             for v in 0..nv {
                 self.bp[i][v] = jac.b[i][layout.vidx[v]];
@@ -126,11 +127,35 @@ impl StageFactor {
                     self.a[b][r].copy_from_slice(&jac.a[o + r][o..o + NX_SRB]);
                 }
             }
+            // A' = A + B_λ T_x: the diagonal blocks as they are, the rest cleared, then the product.
             for i in 0..NX {
-                self.ap_row(i, &mut jac.a[i]);
+                let o = state_offset(i / NX_SRB);
+                jac.a[i][..o].fill(0.0);
+                jac.a[i][o + NX_SRB..].fill(0.0);
             }
+            gemm::mul_tn(
+                simd,
+                Part::Full,
+                NX,
+                NX,
+                NLAM,
+                &self.blt,
+                &self.tx,
+                &mut jac.a,
+                true,
+            );
         }
-        mul_nn(NX, nv, NLAM, &self.bl, &self.tv, &mut self.bp, true);
+        gemm::mul_tn(
+            simd,
+            Part::Full,
+            NX,
+            nv,
+            NLAM,
+            &self.blt,
+            &self.tv,
+            &mut self.bp,
+            true,
+        );
         Ok(())
     }
 
@@ -150,21 +175,12 @@ impl StageFactor {
         }
     }
 
-    /// Row `i` of `A' = A + B_λ T_x`.
-    fn ap_row(&self, i: usize, row: &mut [f64; NX]) {
-        let (b, r) = (i / NX_SRB, i % NX_SRB);
-        let o = state_offset(b);
-        row.fill(0.0);
-        row[o..o + NX_SRB].copy_from_slice(&self.a[b][r]);
-        mul_tv(NLAM, NX, &self.tx, &self.bl[i], row, true);
-    }
-
     /// `y += A' v = A v + B_λ (T_x v)`.
     fn ap_mul(&self, v: &[f64; NX], y: &mut [f64; NX]) {
         let mut tv = [0.0; NLAM];
         mul_nv(NLAM, NX, &self.tx, v, &mut tv, false);
         let mut av = [0.0; NX];
-        mul_nv(NX, NLAM, &self.bl, &tv, &mut av, false);
+        mul_tv(NLAM, NX, &self.blt, &tv, &mut av, false);
         for b in 0..BODIES {
             let o = state_offset(b);
             mul_nv(NX_SRB, NX_SRB, &self.a[b], &v[o..], &mut av[o..], true);
@@ -177,7 +193,7 @@ impl StageFactor {
     /// `y += A'ᵀ v = Aᵀ v + T_xᵀ (B_λᵀ v)`.
     fn ap_t_mul(&self, v: &[f64; NX], y: &mut [f64; NX]) {
         let mut bv = [0.0; NLAM];
-        mul_tv(NX, NLAM, &self.bl, v, &mut bv, false);
+        mul_nv(NLAM, NX, &self.blt, v, &mut bv, false);
         let mut av = [0.0; NX];
         mul_tv(NLAM, NX, &self.tx, &bv, &mut av, false);
         for b in 0..BODIES {
@@ -251,7 +267,7 @@ impl Scratch {
 
     /// The eliminated wrenches' cost in stage variables (`H_λ` the wrenches' diagonal input Hessian):
     /// `T_xᵀ H_λ T_x` onto `Q`, `S = T_vᵀ H_λ T_x`, `T_vᵀ H_λ T_v` onto `R`.
-    fn add_wrenches(&mut self, st: &StageFactor, hl: &[f64; NLAM], nv: usize, has_state: bool) {
+    fn add_wrenches(&mut self, simd: Simd, st: &StageFactor, hl: &[f64; NLAM], nv: usize, has_state: bool) {
         for i in 0..NLAM {
             for j in 0..NX {
                 self.w[i][j] = if has_state { hl[i] * st.tx[i][j] } else { 0.0 };
@@ -261,10 +277,30 @@ impl Scratch {
             }
         }
         if has_state {
-            mul_tn(NX, NX, NLAM, &st.tx, &self.w, &mut self.q, true);
-            mul_tn(nv, NX, NLAM, &st.tv, &self.w, &mut self.s, false);
+            gemm::mul_tn(simd, Part::Full, NX, NX, NLAM, &st.tx, &self.w, &mut self.q, true);
+            gemm::mul_tn(
+                simd,
+                Part::Full,
+                nv,
+                NX,
+                NLAM,
+                &st.tv,
+                &self.w,
+                &mut self.s,
+                false,
+            );
         }
-        mul_tn(nv, nv, NLAM, &st.tv, &self.wv, &mut self.r, true);
+        gemm::mul_tn(
+            simd,
+            Part::Full,
+            nv,
+            nv,
+            NLAM,
+            &st.tv,
+            &self.wv,
+            &mut self.r,
+            true,
+        );
     }
 
     /// The barrier rows in stage variables: Δ = E dx + G (dx, dv) with E selecting the body's planar
@@ -337,6 +373,7 @@ impl Scratch {
     /// [`Scratch::cost_to_go`].
     fn factor_inputs(
         &mut self,
+        simd: Simd,
         st: &mut StageFactor,
         ap: &[[f64; NX]; NX],
         nv: usize,
@@ -346,13 +383,13 @@ impl Scratch {
         // entries of A' and B' — half of A' (position and attitude rows are sparse) and the position and
         // attitude rows of B' (forward Euler: the input moves only velocities).
         unpack_symmetric(NX, &st.p_next, &mut self.p);
-        mul_tn(nv, NX, NX, &st.bp, &self.p, &mut self.t, false);
+        gemm::mul_tn(simd, Part::Full, nv, NX, NX, &st.bp, &self.p, &mut self.t, false);
         transpose_into(nv, NX, &self.t, &mut self.pb);
-        mul_tn(nv, nv, NX, &st.bp, &self.pb, &mut self.r, true);
+        gemm::mul_tn(simd, Part::Full, nv, nv, NX, &st.bp, &self.pb, &mut self.r, true);
         if has_state {
-            mul_tn(NX, NX, NX, ap, &self.p, &mut self.t, false);
+            gemm::mul_tn(simd, Part::Full, NX, NX, NX, ap, &self.p, &mut self.t, false);
             transpose_into(NX, NX, &self.t, &mut self.p);
-            mul_tn(nv, NX, NX, &st.bp, &self.p, &mut self.s, true);
+            gemm::mul_tn(simd, Part::Full, nv, NX, NX, &st.bp, &self.p, &mut self.s, true);
         }
         // Near convergence the barrier weights of active rows reach 1e12 and more; rounding can then cost
         // the reduced Hessian its definiteness. A growing diagonal shift restores it (an inexact Newton
@@ -384,6 +421,7 @@ impl Scratch {
     /// the cost-to-go `P_k = Q + A'ᵀ P A' + Ŝᵀ K` packed into `p_prev` (the previous stage's `p_next`).
     fn cost_to_go(
         &mut self,
+        simd: Simd,
         st: &mut StageFactor,
         ap: &[[f64; NX]; NX],
         nv: usize,
@@ -406,8 +444,8 @@ impl Scratch {
                 q[i][j] = 0.5 * (q[i][j] + q[j][i]);
             }
         }
-        mul_tn_upper(NX, NX, ap, &self.p, q);
-        mul_tn_upper(NX, nv, &self.s, &st.k, q);
+        gemm::mul_tn(simd, Part::Upper, NX, NX, NX, ap, &self.p, q, true);
+        gemm::mul_tn(simd, Part::Upper, NX, NX, nv, &self.s, &st.k, q, true);
         pack_upper(NX, q, p_prev);
     }
 }
@@ -465,6 +503,8 @@ pub struct Kkt {
     dprime: [[f64; NX]; N],
     t: [[f64; NLAM]; N],
     friction: FrictionParams,
+    /// The dense products' path, for this factorization.
+    simd: Simd,
     /// Input Hessian of the wrenches (diagonal), per stage.
     hl: [[f64; NLAM]; N],
 }
@@ -510,13 +550,16 @@ impl Kkt {
             dprime: [[0.0; NX]; N],
             t: [[0.0; NLAM]; N],
             friction: FrictionParams { mu: 0.0, fz_max: 0.0 },
+            simd: Simd::Portable,
             hl: [[0.0; NLAM]; N],
         }
     }
 
-    /// Starts a factorization: the terminal Hessian `P_N`, the objective's diagonal `hx_n`.
-    pub fn begin(&mut self, friction: FrictionParams, hx_n: &[f64; NX]) {
+    /// Starts a factorization: the terminal Hessian `P_N`, the objective's diagonal `hx_n`; `simd` the
+    /// dense products' path.
+    pub fn begin(&mut self, friction: FrictionParams, hx_n: &[f64; NX], simd: Simd) {
         self.friction = friction;
+        self.simd = simd;
         let p = &mut self.scratch.q;
         *p = [[0.0; NX]; NX];
         for i in 0..NX {
@@ -557,16 +600,17 @@ impl Kkt {
         // Stage 0's state is fixed (dx₀ = 0): nothing that multiplies it is formed there, and stage 0's
         // T_x and A' stay zero.
         let has_state = k > 0;
-        st.eliminate_wrenches(layout, jac, has_state)?;
+        let simd = self.simd;
+        st.eliminate_wrenches(simd, layout, jac, has_state)?;
         // A' from here on (stage 0: not formed, and not read).
         let ap = &jac.a;
         sc.objective_and_friction(layout, hx, hu, sigma, &grad);
         st.barrier_weights(layout, sigma, rows);
-        sc.add_wrenches(st, hl, layout.nv, has_state);
+        sc.add_wrenches(simd, st, hl, layout.nv, has_state);
         sc.add_barriers(st, ap, layout.nv, has_state);
-        sc.factor_inputs(st, ap, layout.nv, has_state)?;
+        sc.factor_inputs(simd, st, ap, layout.nv, has_state)?;
         if has_state {
-            sc.cost_to_go(st, ap, layout.nv, &mut head[k - 1].p_next);
+            sc.cost_to_go(simd, st, ap, layout.nv, &mut head[k - 1].p_next);
         }
         Ok(())
     }
@@ -609,7 +653,7 @@ impl Kkt {
             lu_solve(NLAM, &st.dl, &st.piv, t);
             let d = &mut self.dprime[k];
             *d = rhs.defect[k];
-            mul_nv(NX, NLAM, &st.bl, t, d, true);
+            mul_tv(NLAM, NX, &st.blt, t, d, true);
             let mut lt = [0.0; NLAM];
             for j in 0..NLAM {
                 lt[j] = self.hl[k][j] * t[j] + ql[j];
@@ -716,7 +760,7 @@ impl Kkt {
                 m[j] = self.hl[k][j] * dl[j] + rhs.gu[k][lambda_index(j)];
             }
             let mut bn = [0.0; NLAM];
-            mul_tv(NX, NLAM, &st.bl, &nu, &mut bn, false);
+            mul_nv(NLAM, NX, &st.blt, &nu, &mut bn, false);
             for j in 0..NLAM {
                 m[j] -= bn[j];
             }

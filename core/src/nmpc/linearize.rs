@@ -92,7 +92,7 @@ impl Nmpc {
         let hx: [f64; NX] = core::array::from_fn(|i| sc * 2.0 * w.q[i % NX_SRB]);
         let hxn: [f64; NX] = core::array::from_fn(|i| hx[i] * w.terminal_factor);
         let hu: [f64; NU] = core::array::from_fn(|i| sc * 2.0 * r[i]);
-        self.kkt.begin(m.friction, &hxn);
+        self.kkt.begin(m.friction, &hxn, self.options.simd);
 
         let mut dual = 0.0_f64;
         // Terminal stationarity: g_x,N + ν_N − Σ z gb.

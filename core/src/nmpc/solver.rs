@@ -17,6 +17,7 @@ use super::layout::{barrier_row, StageLayout, NR, NRF};
 use super::qp::QpLinearization;
 use super::rows::{RowStep, SecondOrder};
 use super::stage::{self, StageJacobians, StageRows, StageValues};
+use crate::math::gemm::Simd;
 use crate::model::barrier::BODIES;
 use crate::model::coupling::NPHI;
 use crate::model::problem::{InvalidInput, Problem, Reason, Trajectory, HORIZON, MAX_OBSTACLES};
@@ -82,6 +83,9 @@ pub struct Options {
     pub relax_penalty: f64,
     /// Relaxation (m of `ψ₂`) below which a row counts as met.
     pub relax_report: f64,
+    /// Which path the factorization's dense products take: by default the fastest this CPU runs;
+    /// [`Simd::Portable`] gives the firmware's arithmetic bit for bit (see [`crate::math::gemm`]).
+    pub simd: Simd,
 }
 
 impl Default for Options {
@@ -91,6 +95,7 @@ impl Default for Options {
             tol: 1e-8,
             relax_penalty: 1e10,
             relax_report: 1e-7,
+            simd: Simd::detect(),
         }
     }
 }

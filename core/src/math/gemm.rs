@@ -1,0 +1,392 @@
+//! The Riccati step's dense products `c (+)= aᵀ b`, register-tiled, with an AVX2 + FMA path chosen at run
+//! time on x86_64 and a portable path everywhere else.
+//!
+//! Why tiles: the row-update form (`c[i][..] += a[l][i] · b[l][..]`, one row of `c` loaded and stored per
+//! multiply-add) is bound by loads and stores at about one multiply-add per cycle whatever the vector
+//! width, which is why builds for AVX2 ran no faster than for SSE2. A tile of `c` (up to 4 rows × 8
+//! columns) stays in registers for the whole sum over `l`, so each `l` costs the tile's multiply-adds
+//! against one load of `b`'s row segment and one broadcast per row of `a`.
+//!
+//! Structure kept: a step `l` whose `a` entries are all zero for the tile's rows is skipped, so the zero rows
+//! of the forward-Euler `B'` (positions and attitudes) and the sparse position and attitude rows of `A'`
+//! cost (almost) nothing, as in the row-update kernels.
+//!
+//! The two paths sum in the same order but the AVX2 path fuses each multiply-add (one rounding instead of
+//! two): they agree to rounding (tested to 1e-12 relative), and each is deterministic. A host that needs
+//! the firmware's arithmetic bit for bit asks for [`Simd::Portable`] through the solver's options.
+
+use core::sync::atomic::{AtomicU8, Ordering};
+
+/// Which implementation of the products runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Simd {
+    /// Plain Rust on every target, the Cortex-M firmware's arithmetic.
+    Portable,
+    /// AVX2 and FMA intrinsics; only ever chosen where the CPU has both ([`Simd::detect`]).
+    Avx2Fma,
+}
+
+/// The detected path: 0 not yet detected, else `1 + Simd as u8`.
+static DETECTED: AtomicU8 = AtomicU8::new(0);
+
+impl Simd {
+    /// The fastest path this CPU runs, detected once (CPUID on x86_64; portable elsewhere).
+    pub fn detect() -> Simd {
+        match DETECTED.load(Ordering::Relaxed) {
+            1 => Simd::Portable,
+            2 => Simd::Avx2Fma,
+            _ => {
+                let p = if cpu_has_avx2_fma() {
+                    Simd::Avx2Fma
+                } else {
+                    Simd::Portable
+                };
+                DETECTED.store(1 + p as u8, Ordering::Relaxed);
+                p
+            }
+        }
+    }
+
+    /// `self` where this CPU can run it, else the portable path (a request for AVX2 on a CPU without it
+    /// must not execute illegal instructions).
+    fn runnable(self) -> Simd {
+        match self {
+            Simd::Avx2Fma if Simd::detect() == Simd::Avx2Fma => Simd::Avx2Fma,
+            _ => Simd::Portable,
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+fn cpu_has_avx2_fma() -> bool {
+    use core::arch::x86_64::{__cpuid, __cpuid_count, _xgetbv};
+    // CPUID exists on every x86_64 CPU; leaf 7 is read only where leaf 0 says it exists.
+    let max_leaf = __cpuid(0).eax;
+    let l1 = __cpuid(1);
+    let (fma, osxsave, avx) = (l1.ecx >> 12 & 1, l1.ecx >> 27 & 1, l1.ecx >> 28 & 1);
+    if max_leaf < 7 || fma == 0 || osxsave == 0 || avx == 0 {
+        return false;
+    }
+    let avx2 = __cpuid_count(7, 0).ebx >> 5 & 1;
+    // SAFETY: OSXSAVE is set, so XGETBV is available; the OS must save the YMM state (XCR0 bits 1, 2).
+    let xcr0 = unsafe { _xgetbv(0) };
+    avx2 == 1 && xcr0 & 6 == 6
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn cpu_has_avx2_fma() -> bool {
+    false
+}
+
+/// Which part of `c` a product writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Part {
+    /// All of the leading `m × n` block.
+    Full,
+    /// The upper triangle `j ≥ i` of the leading `n × n` block (for symmetric results).
+    Upper,
+}
+
+/// Rows of a tile.
+const TR: usize = 4;
+/// Columns of a portable tile (and of one AVX2 vector).
+const TC: usize = 4;
+
+/// `c (+)= aᵀ b` on the leading blocks: `c[i][j] (+)= Σ_{l<k} a[l][i] b[l][j]` for `i < m`, `j < n`
+/// ([`Part::Full`]), or only `j ≥ i` of the `n × n` block ([`Part::Upper`], `m` must equal `n`; entries below
+/// the diagonal are left as they are). With `acc` false the written part is overwritten.
+#[allow(clippy::too_many_arguments)]
+#[allow(unsafe_code)]
+pub fn mul_tn<const CA: usize, const CB: usize, const CC: usize>(
+    simd: Simd,
+    part: Part,
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[[f64; CA]],
+    b: &[[f64; CB]],
+    c: &mut [[f64; CC]],
+    acc: bool,
+) {
+    // Every access below stays inside these: the tiles read a[..k][..m], b[..k][..n], write c[..m][..n].
+    assert!(m <= CA && n <= CB && n <= CC && (part == Part::Full || m == n));
+    let (a, b, c) = (&a[..k], &b[..k], &mut c[..m]);
+    if !acc {
+        for (i, row) in c.iter_mut().enumerate() {
+            let from = if part == Part::Upper { i } else { 0 };
+            row[from..n].fill(0.0);
+        }
+    }
+    let simd = simd.runnable();
+    let mut i0 = 0;
+    while i0 < m {
+        let rows = TR.min(m - i0);
+        // Upper: the tiles of row block i0 start at the diagonal; the first one stores only j ≥ i.
+        let mut j0 = if part == Part::Upper { i0 } else { 0 };
+        let diagonal = part == Part::Upper;
+        let mut first = true;
+        while j0 < n {
+            let t = Tile {
+                i0,
+                j0,
+                rows,
+                cols: n - j0,
+                skip_below: diagonal && first,
+            };
+            j0 += match simd {
+                #[cfg(target_arch = "x86_64")]
+                Simd::Avx2Fma if t.cols >= TC => {
+                    // SAFETY: the path is runnable (the CPU has AVX2 and FMA), and the tile lies inside the
+                    // blocks asserted above.
+                    unsafe { avx2::tile(&t, a, b, c) }
+                }
+                _ => portable_tile(&t, a, b, c),
+            };
+            first = false;
+        }
+        i0 += rows;
+    }
+}
+
+/// One tile of `c`: rows `i0..i0 + rows`, columns from `j0` (`cols` of them remain in the block); with
+/// `skip_below`, entries under the diagonal are not written.
+struct Tile {
+    i0: usize,
+    j0: usize,
+    rows: usize,
+    cols: usize,
+    skip_below: bool,
+}
+
+impl Tile {
+    /// Adds `sum` (rows × `width` columns, row-major with `stride`) into `c`.
+    #[inline(always)]
+    fn store<const CC: usize>(&self, sum: &[f64], stride: usize, width: usize, c: &mut [[f64; CC]]) {
+        for r in 0..self.rows {
+            let row = &mut c[self.i0 + r][self.j0..self.j0 + width];
+            let sum = &sum[r * stride..r * stride + width];
+            // Under the diagonal: the columns before row i0 + r.
+            let from = if self.skip_below {
+                (self.i0 + r).saturating_sub(self.j0).min(width)
+            } else {
+                0
+            };
+            for (e, s) in row[from..].iter_mut().zip(&sum[from..]) {
+                *e += s;
+            }
+        }
+    }
+}
+
+/// The portable tile: up to 4 × 4 in local accumulators. Returns the columns done.
+fn portable_tile<const CA: usize, const CB: usize, const CC: usize>(
+    t: &Tile,
+    a: &[[f64; CA]],
+    b: &[[f64; CB]],
+    c: &mut [[f64; CC]],
+) -> usize {
+    let width = TC.min(t.cols);
+    let mut sum = [[0.0; TC]; TR];
+    for (al, bl) in a.iter().zip(b) {
+        let ar = &al[t.i0..t.i0 + t.rows];
+        let av: [f64; TR] = core::array::from_fn(|r| if r < t.rows { ar[r] } else { 0.0 });
+        if av.iter().all(|x| *x == 0.0) {
+            continue;
+        }
+        let bl = &bl[t.j0..t.j0 + width];
+        let bv: [f64; TC] = core::array::from_fn(|col| if col < width { bl[col] } else { 0.0 });
+        for r in 0..TR {
+            for col in 0..TC {
+                sum[r][col] += av[r] * bv[col];
+            }
+        }
+    }
+    t.store(sum.as_flattened(), TC, width, c);
+    width
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod avx2 {
+    use super::{Tile, TC, TR};
+    use core::arch::x86_64::{
+        __m256d, _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_setzero_pd, _mm256_storeu_pd,
+    };
+
+    /// Vectors of 4 across the widest tile: 12 accumulators, three loads of `b` and a broadcast fill
+    /// the 16 YMM registers (and 36 and 24 columns split into whole tiles).
+    const TV: usize = 3;
+
+    /// One tile of up to 4 rows × 12 columns (8 or 4 where fewer remain): returns the columns
+    /// done.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA; `t.cols ≥ 4` and the tile's rows and columns inside `a`, `b`, `c`.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn tile<const CA: usize, const CB: usize, const CC: usize>(
+        t: &Tile,
+        a: &[[f64; CA]],
+        b: &[[f64; CB]],
+        c: &mut [[f64; CC]],
+    ) -> usize {
+        match (t.rows, t.cols / TC) {
+            (4, 3..) => wide::<4, 3, CA, CB, CC>(t, a, b, c),
+            (3, 3..) => wide::<3, 3, CA, CB, CC>(t, a, b, c),
+            (2, 3..) => wide::<2, 3, CA, CB, CC>(t, a, b, c),
+            (1, 3..) => wide::<1, 3, CA, CB, CC>(t, a, b, c),
+            (4, 2) => wide::<4, 2, CA, CB, CC>(t, a, b, c),
+            (3, 2) => wide::<3, 2, CA, CB, CC>(t, a, b, c),
+            (2, 2) => wide::<2, 2, CA, CB, CC>(t, a, b, c),
+            (1, 2) => wide::<1, 2, CA, CB, CC>(t, a, b, c),
+            (4, _) => wide::<4, 1, CA, CB, CC>(t, a, b, c),
+            (3, _) => wide::<3, 1, CA, CB, CC>(t, a, b, c),
+            (2, _) => wide::<2, 1, CA, CB, CC>(t, a, b, c),
+            _ => wide::<1, 1, CA, CB, CC>(t, a, b, c),
+        }
+    }
+
+    /// `R` rows × `V` vectors of accumulators, summed over every `l` whose `a` entries are not all zero.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn wide<const R: usize, const V: usize, const CA: usize, const CB: usize, const CC: usize>(
+        t: &Tile,
+        a: &[[f64; CA]],
+        b: &[[f64; CB]],
+        c: &mut [[f64; CC]],
+    ) -> usize {
+        let mut acc: [[__m256d; V]; R] = [[_mm256_setzero_pd(); V]; R];
+        for (al, bl) in a.iter().zip(b) {
+            let ar = &al[t.i0..t.i0 + R];
+            let av: [f64; R] = core::array::from_fn(|r| ar[r]);
+            if av.iter().all(|x| *x == 0.0) {
+                continue;
+            }
+            let bl = &bl[t.j0..t.j0 + V * TC];
+            // SAFETY: `bl` holds V·4 values (sliced above).
+            let bv: [__m256d; V] =
+                core::array::from_fn(|v| unsafe { _mm256_loadu_pd(bl.as_ptr().add(v * TC)) });
+            for r in 0..R {
+                let s = _mm256_set1_pd(av[r]);
+                for v in 0..V {
+                    acc[r][v] = _mm256_fmadd_pd(s, bv[v], acc[r][v]);
+                }
+            }
+        }
+        let mut sum = [[0.0; TV * TC]; TR];
+        for r in 0..R {
+            for v in 0..V {
+                // SAFETY: row r of `sum` holds TV·4 ≥ V·4 values.
+                unsafe { _mm256_storeu_pd(sum[r].as_mut_ptr().add(v * TC), acc[r][v]) };
+            }
+        }
+        t.store(sum.as_flattened(), TV * TC, V * TC, c);
+        V * TC
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    /// A 36-column block with some zero rows and zero runs, as `B'` and `A'` have.
+    fn block(seed: &mut u64) -> [[f64; 36]; 36] {
+        core::array::from_fn(|l| {
+            core::array::from_fn(|j| {
+                if l % 5 == 2 || (l % 3 == 0 && j % 7 < 3) {
+                    0.0
+                } else {
+                    lcg(seed)
+                }
+            })
+        })
+    }
+
+    /// The sum in the textbook order.
+    fn reference(
+        part: Part,
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &[[f64; 36]],
+        b: &[[f64; 36]],
+        c: &mut [[f64; 36]],
+    ) {
+        for i in 0..m {
+            for j in 0..n {
+                if part == Part::Upper && j < i {
+                    continue;
+                }
+                c[i][j] += (0..k).map(|l| a[l][i] * b[l][j]).sum::<f64>();
+            }
+        }
+    }
+
+    /// Both paths (where the CPU runs AVX2 + FMA) against the textbook sum, at every size the NMPC uses
+    /// and at odd ones, accumulating and not, full and upper; entries outside the written part untouched.
+    #[test]
+    fn paths_agree_with_the_textbook_product() {
+        let mut seed = 7;
+        let (a, b) = (block(&mut seed), block(&mut seed));
+        let c0 = block(&mut seed);
+        let paths = [Simd::Portable, Simd::detect()];
+        for (m, n, k) in [
+            (36, 36, 36),
+            (24, 36, 36),
+            (12, 36, 36),
+            (24, 24, 10),
+            (9, 36, 10),
+            (36, 36, 10),
+            (7, 13, 5),
+            (1, 1, 1),
+            (3, 5, 0),
+        ] {
+            for part in [Part::Full, Part::Upper] {
+                let (m, n) = if part == Part::Upper { (n, n) } else { (m, n) };
+                for acc in [true, false] {
+                    let mut want = c0;
+                    if !acc {
+                        for i in 0..m {
+                            for j in 0..n {
+                                if part == Part::Full || j >= i {
+                                    want[i][j] = 0.0;
+                                }
+                            }
+                        }
+                    }
+                    reference(part, m, n, k, &a, &b, &mut want);
+                    for path in paths {
+                        let mut got = c0;
+                        mul_tn(path, part, m, n, k, &a, &b, &mut got, acc);
+                        for i in 0..36 {
+                            for j in 0..36 {
+                                let tol = 1e-12 * (1.0 + want[i][j].abs());
+                                assert!(
+                                    (got[i][j] - want[i][j]).abs() <= tol,
+                                    "{path:?} {part:?} {m}x{n}x{k} acc {acc}: c[{i}][{j}] {} vs {}",
+                                    got[i][j],
+                                    want[i][j]
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn detection_is_stable_and_runnable() {
+        let p = Simd::detect();
+        assert_eq!(p, Simd::detect());
+        assert_eq!(Simd::Portable.runnable(), Simd::Portable);
+        assert_eq!(Simd::Avx2Fma.runnable(), p);
+    }
+}
