@@ -1,7 +1,7 @@
 //! The shipped scenarios in closed loop (SRB plant, NMPC at 60 Hz), and scenario files that must be refused
 //! or flagged. Full durations: the runs take a few seconds each in the optimized test profile.
 
-use tandem_mission::scenario::Scenario;
+use tandem_mission::scenario::{Scenario, SolveMode};
 use tandem_sim::record::StepRecord;
 use tandem_sim::run::{run, RunOutput, Summary};
 
@@ -31,9 +31,8 @@ fn report(s: &Summary) -> String {
 }
 
 /// The team reaches the goal and no body ever enters a margin; then it stands holding the payload there.
-fn assert_safe_and_at_goal(name: &str) -> RunOutput {
-    let scenario = shipped(name);
-    let out = simulate(&scenario);
+fn assert_safe_and_at_goal(scenario: &Scenario) -> RunOutput {
+    let out = simulate(scenario);
     let s = &out.summary;
     println!("{}", report(s));
     assert!(s.reached_goal, "{}", report(s));
@@ -81,7 +80,7 @@ fn speed(st: &StepRecord) -> f64 {
 /// under 1.6 cm/s and under 0.23 mm/s 2 s later, and it ends 0.1 mm away (measured).
 #[test]
 fn exp1_nominal_payload_is_safe_and_reaches_the_goal() {
-    let out = assert_safe_and_at_goal("exp1");
+    let out = assert_safe_and_at_goal(&shipped("exp1"));
     let at = out.summary.held_at_s.unwrap();
     assert!((17.0..17.5).contains(&at), "held at {at} s");
     let held = held(&out);
@@ -100,17 +99,17 @@ fn exp1_nominal_payload_is_safe_and_reaches_the_goal() {
 
 #[test]
 fn exp2_heavy_unmodelled_payload_is_safe_and_reaches_the_goal() {
-    assert_safe_and_at_goal("exp2");
+    assert_safe_and_at_goal(&shipped("exp2"));
 }
 
 #[test]
 fn exp4a_layout_is_safe_and_reaches_the_goal() {
-    assert_safe_and_at_goal("exp4a");
+    assert_safe_and_at_goal(&shipped("exp4a"));
 }
 
 #[test]
 fn exp4b_layout_is_safe_and_reaches_the_goal() {
-    assert_safe_and_at_goal("exp4b");
+    assert_safe_and_at_goal(&shipped("exp4b"));
 }
 
 /// The layouts make the team weave: a straight run along the line would cut into some margin, and the
@@ -143,6 +142,23 @@ fn exp3_pushes_breach_briefly_and_the_team_still_arrives() {
     // The pushes do disturb: robot 2 gets closer to the margin than it does without them (exp2).
     let calm = simulate(&shipped("exp2")).summary;
     assert!(s.min_h_per_body.robot2.unwrap() < calm.min_h_per_body.robot2.unwrap());
+}
+
+/// `[controller] mode = "rti"`: after the first tick (converged from a cold start), one interior-point step
+/// per tick from the shifted plan; the layouts without pushes stay as safe and arrive as with converged
+/// solves (under exp3's pushes they do not: see the README's real-time iteration section).
+#[test]
+fn real_time_iteration_is_safe_and_reaches_the_goal_without_pushes() {
+    for name in ["exp1", "exp2", "exp4a", "exp4b"] {
+        let mut scenario = shipped(name);
+        scenario.controller.mode = SolveMode::Rti;
+        let out = assert_safe_and_at_goal(&scenario);
+        assert!(out.steps[0].iterations > 1, "{name}: the first tick iterates");
+        assert!(
+            out.steps[1..].iter().all(|st| st.iterations == 1),
+            "{name}: one step per tick after it"
+        );
+    }
 }
 
 /// A run is a function of its scenario file: the same file and seed give the same summary (except the

@@ -121,6 +121,24 @@ impl Default for Gait {
     }
 }
 
+/// `[controller] mode`: how the closed loop runs the NMPC.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum SolveMode {
+    #[default]
+    Converged,
+    Rti,
+}
+
+impl SolveMode {
+    pub fn nmpc(self) -> tandem_core::nmpc::Mode {
+        match self {
+            SolveMode::Converged => tandem_core::nmpc::Mode::Converged,
+            SolveMode::Rti => tandem_core::nmpc::Mode::RealTimeIteration,
+        }
+    }
+}
+
 /// What the NMPC believes, and how it is run.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -131,6 +149,9 @@ pub struct Controller {
     pub payload_mounts: [[f64; 3]; 2],
     pub robot_mount: [f64; 3],
     pub max_iter: usize,
+    /// `converged` (every tick iterates to `tol` or `max_iter`) or `rti` (real-time iteration: after the
+    /// first tick, one interior-point step per tick from the shifted plan; [`tandem_core::nmpc::Mode`]).
+    pub mode: SolveMode,
     pub tol: f64,
     pub mu: f64,
     pub fz_max: f64,
@@ -150,6 +171,7 @@ impl Default for Controller {
             payload_mounts: [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]],
             robot_mount: [0.0, 0.0, 0.1],
             max_iter: 10,
+            mode: SolveMode::Converged,
             tol: 1e-8,
             mu: 0.6,
             fz_max: 150.0,

@@ -89,6 +89,7 @@ impl<'s> Setup<'s> {
     pub fn options(&self) -> Options {
         Options {
             max_iter: self.scenario.controller.max_iter,
+            mode: self.scenario.controller.mode.nmpc(),
             tol: self.scenario.controller.tol,
             ..Options::default()
         }

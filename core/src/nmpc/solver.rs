@@ -69,11 +69,26 @@ pub enum Start {
     Shifted,
 }
 
+/// How a closed-loop solve (from [`Start::Shifted`]) is run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Mode {
+    /// Iterate to the tolerance or the cap, every solve (the paper's setting).
+    #[default]
+    Converged,
+    /// Real-time iteration: a shifted solve takes one predictor–corrector step from the shifted primal
+    /// and dual iterate, so the barrier target and the linearization carry on from tick to tick instead of
+    /// restarting (as acados' SQP-RTI takes one SQP step). Cold and [`Start::Previous`] solves still
+    /// iterate to the cap: the first tick starts from a converged plan.
+    RealTimeIteration,
+}
+
 /// Solver options.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Options {
     /// Iteration cap (the paper caps IPOPT at 10).
     pub max_iter: usize,
+    /// How closed-loop solves iterate.
+    pub mode: Mode,
     /// Convergence tolerance on the scaled KKT conditions.
     pub tol: f64,
     /// L1 penalty on barrier relaxation, in cost units per metre of `ψ₂`. Above every barrier row's
@@ -92,6 +107,7 @@ impl Default for Options {
     fn default() -> Self {
         Options {
             max_iter: 10,
+            mode: Mode::Converged,
             tol: 1e-8,
             relax_penalty: 1e10,
             relax_report: 1e-7,
@@ -329,7 +345,10 @@ impl Nmpc {
         self.init_rows(problem, cold, lin);
         self.merit_nu = 0.0;
 
-        let opts = self.options;
+        let mut opts = self.options;
+        if opts.mode == Mode::RealTimeIteration && !cold && start == Start::Shifted {
+            opts.max_iter = 1;
+        }
         let mut status = Status::MaxIterations;
         let mut kkt_res = f64::INFINITY;
         for iter in 0..=opts.max_iter {
