@@ -1,19 +1,21 @@
-//! The Riccati step's dense products `c (+)= aᵀ b`, register-tiled, with an AVX2 + FMA path chosen at run
-//! time on x86_64 and a portable path everywhere else.
+//! The Riccati step's dense products `c (+)= aᵀ b`: register tiles with AVX2 + FMA where the CPU has them
+//! (detected at run time on x86_64), row updates everywhere else.
 //!
 //! Why tiles: the row-update form (`c[i][..] += a[l][i] · b[l][..]`, one row of `c` loaded and stored per
 //! multiply-add) is bound by loads and stores at about one multiply-add per cycle whatever the vector
-//! width, which is why builds for AVX2 ran no faster than for SSE2. A tile of `c` (up to 4 rows × 8
+//! width, which is why builds for AVX2 ran no faster than for SSE2. A tile of `c` (up to 4 rows × 12
 //! columns) stays in registers for the whole sum over `l`, so each `l` costs the tile's multiply-adds
-//! against one load of `b`'s row segment and one broadcast per row of `a`.
+//! against three loads of `b`'s row segment and one broadcast per row of `a`. A step `l` whose `a` entries
+//! are all zero for the tile's rows is skipped, which keeps most of the advantage the row updates take from
+//! the zeros of the forward-Euler `B'` (position and attitude rows) and `A'`.
 //!
-//! Structure kept: a step `l` whose `a` entries are all zero for the tile's rows is skipped, so the zero rows
-//! of the forward-Euler `B'` (positions and attitudes) and the sparse position and attitude rows of `A'`
-//! cost (almost) nothing, as in the row-update kernels.
+//! Why row updates on the portable path: without wide registers a tile gains little, and the row updates
+//! skip every single zero of `a`; on the Riccati's operands they are the faster portable form (portable
+//! 4 × 4 tiles made a whole solve 25 % slower here). They are also the Cortex-M firmware's arithmetic.
 //!
-//! The two paths sum in the same order but the AVX2 path fuses each multiply-add (one rounding instead of
-//! two): they agree to rounding (tested to 1e-12 relative), and each is deterministic. A host that needs
-//! the firmware's arithmetic bit for bit asks for [`Simd::Portable`] through the solver's options.
+//! The paths sum in different orders and the AVX2 one fuses each multiply-add: they agree to rounding
+//! (tested to 1e-12 relative), and each is deterministic. A host that needs the firmware's arithmetic bit
+//! for bit asks for [`Simd::Portable`] through the solver's options.
 
 use core::sync::atomic::{AtomicU8, Ordering};
 
@@ -89,8 +91,10 @@ pub enum Part {
 }
 
 /// Rows of a tile.
+#[cfg(target_arch = "x86_64")]
 const TR: usize = 4;
-/// Columns of a portable tile (and of one AVX2 vector).
+/// Columns of one AVX2 vector.
+#[cfg(target_arch = "x86_64")]
 const TC: usize = 4;
 
 /// `c (+)= aᵀ b` on the leading blocks: `c[i][j] (+)= Σ_{l<k} a[l][i] b[l][j]` for `i < m`, `j < n`
@@ -118,39 +122,67 @@ pub fn mul_tn<const CA: usize, const CB: usize, const CC: usize>(
             row[from..n].fill(0.0);
         }
     }
-    let simd = simd.runnable();
-    let mut i0 = 0;
-    while i0 < m {
-        let rows = TR.min(m - i0);
-        // Upper: the tiles of row block i0 start at the diagonal; the first one stores only j ≥ i.
-        let mut j0 = if part == Part::Upper { i0 } else { 0 };
-        let diagonal = part == Part::Upper;
-        let mut first = true;
-        while j0 < n {
-            let t = Tile {
-                i0,
-                j0,
-                rows,
-                cols: n - j0,
-                skip_below: diagonal && first,
-            };
-            j0 += match simd {
-                #[cfg(target_arch = "x86_64")]
-                Simd::Avx2Fma if t.cols >= TC => {
-                    // SAFETY: the path is runnable (the CPU has AVX2 and FMA), and the tile lies inside the
-                    // blocks asserted above.
-                    unsafe { avx2::tile(&t, a, b, c) }
+    // Columns from `n4` on (fewer than a vector's width) go to the row updates on either path.
+    let n4 = match simd.runnable() {
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2Fma => {
+            let n4 = n - n % TC;
+            let mut i0 = 0;
+            while i0 < m {
+                let rows = TR.min(m - i0);
+                // Upper: the tiles of row block i0 start at the diagonal; the first one stores only j ≥ i.
+                let mut j0 = if part == Part::Upper { i0 } else { 0 };
+                let mut first = part == Part::Upper;
+                while j0 < n4 {
+                    let t = Tile {
+                        i0,
+                        j0,
+                        rows,
+                        cols: n4 - j0,
+                        skip_below: first,
+                    };
+                    // SAFETY: the path is runnable (the CPU has AVX2 and FMA), the tile has at least 4
+                    // columns and lies inside the blocks asserted above.
+                    j0 += unsafe { avx2::tile(&t, a, b, c) };
+                    first = false;
                 }
-                _ => portable_tile(&t, a, b, c),
-            };
-            first = false;
+                i0 += rows;
+            }
+            n4
         }
-        i0 += rows;
+        _ => 0,
+    };
+    row_updates(part, m, n4, n, a, b, c);
+}
+
+/// Columns `j_lo..n` of the product by row updates, `c[i][j] += a[l][i] · b[l][j]` for each `l`, `i`,
+/// skipping every zero `a[l][i]`: the portable path (on operands with the forward-Euler zeros of `B'` and
+/// `A'` this beats portable tiles, which can only skip a step when a whole tile row of `a` is zero), and
+/// the AVX2 path's last columns.
+fn row_updates<const CA: usize, const CB: usize, const CC: usize>(
+    part: Part,
+    m: usize,
+    j_lo: usize,
+    n: usize,
+    a: &[[f64; CA]],
+    b: &[[f64; CB]],
+    c: &mut [[f64; CC]],
+) {
+    for (al, bl) in a.iter().zip(b) {
+        for (i, (ci, &ali)) in c.iter_mut().zip(&al[..m]).enumerate() {
+            let from = if part == Part::Upper { j_lo.max(i) } else { j_lo };
+            if ali != 0.0 && from < n {
+                for (cij, blj) in ci[from..n].iter_mut().zip(&bl[from..n]) {
+                    *cij += ali * blj;
+                }
+            }
+        }
     }
 }
 
-/// One tile of `c`: rows `i0..i0 + rows`, columns from `j0` (`cols` of them remain in the block); with
-/// `skip_below`, entries under the diagonal are not written.
+/// One tile of `c`: rows `i0..i0 + rows`, columns from `j0` (`cols` of them remain before the row-update
+/// columns); with `skip_below`, entries under the diagonal are not written.
+#[cfg(target_arch = "x86_64")]
 struct Tile {
     i0: usize,
     j0: usize,
@@ -159,6 +191,7 @@ struct Tile {
     skip_below: bool,
 }
 
+#[cfg(target_arch = "x86_64")]
 impl Tile {
     /// Adds `sum` (rows × `width` columns, row-major with `stride`) into `c`.
     #[inline(always)]
@@ -177,33 +210,6 @@ impl Tile {
             }
         }
     }
-}
-
-/// The portable tile: up to 4 × 4 in local accumulators. Returns the columns done.
-fn portable_tile<const CA: usize, const CB: usize, const CC: usize>(
-    t: &Tile,
-    a: &[[f64; CA]],
-    b: &[[f64; CB]],
-    c: &mut [[f64; CC]],
-) -> usize {
-    let width = TC.min(t.cols);
-    let mut sum = [[0.0; TC]; TR];
-    for (al, bl) in a.iter().zip(b) {
-        let ar = &al[t.i0..t.i0 + t.rows];
-        let av: [f64; TR] = core::array::from_fn(|r| if r < t.rows { ar[r] } else { 0.0 });
-        if av.iter().all(|x| *x == 0.0) {
-            continue;
-        }
-        let bl = &bl[t.j0..t.j0 + width];
-        let bv: [f64; TC] = core::array::from_fn(|col| if col < width { bl[col] } else { 0.0 });
-        for r in 0..TR {
-            for col in 0..TC {
-                sum[r][col] += av[r] * bv[col];
-            }
-        }
-    }
-    t.store(sum.as_flattened(), TC, width, c);
-    width
 }
 
 #[cfg(target_arch = "x86_64")]
