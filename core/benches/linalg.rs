@@ -183,6 +183,28 @@ fn wbc_cholesky(c: &mut Criterion, rng: &mut Lcg) {
     g.finish();
 }
 
+/// `out = a[..NX][..m]ᵀ · p`, its operands hidden from the optimizer: the timed product.
+fn product<const CA: usize>(
+    simd: Simd,
+    part: Part,
+    m: usize,
+    a: &[[f64; CA]],
+    p: &[[f64; NX]; NX],
+    out: &mut [[f64; NX]],
+) {
+    gemm::mul_tn(
+        simd,
+        part,
+        m,
+        NX,
+        NX,
+        black_box(a),
+        black_box(p),
+        black_box(out),
+        false,
+    )
+}
+
 /// `c[..M][..NX] = a[..NX][..M]ᵀ · b[..NX][..NX]` with `a` of capacity `NF` columns (`B'ᵀ P` at `M = nv`,
 /// `A'ᵀ P` at `M = NX`). `sparse` gives `a` the structure under forward Euler that `mul_tn` skips: the
 /// position and attitude rows (six of every twelve) zero in `B'`, two nonzeros each in `A'`.
@@ -224,19 +246,7 @@ fn riccati_tn<const M: usize, const CA: usize>(c: &mut Criterion, rng: &mut Lcg,
     let mut g = c.benchmark_group(name);
     for simd in [Simd::Portable, Simd::detect()] {
         g.bench_function(format!("gemm_{simd:?}"), |b| {
-            b.iter(|| {
-                gemm::mul_tn(
-                    simd,
-                    Part::Full,
-                    M,
-                    NX,
-                    NX,
-                    black_box(&a),
-                    black_box(&p),
-                    black_box(&mut out),
-                    false,
-                )
-            })
+            b.iter(|| product(simd, Part::Full, M, &a, &p, &mut out))
         });
     }
     g.bench_function("nalgebra_fixed", |b| {
@@ -380,17 +390,7 @@ fn rates(rng: &mut Lcg) {
                 .map(|_| {
                     let t = std::time::Instant::now();
                     for _ in 0..2000 {
-                        gemm::mul_tn(
-                            simd,
-                            part,
-                            m,
-                            NX,
-                            NX,
-                            black_box(&a),
-                            black_box(&p),
-                            black_box(&mut out),
-                            false,
-                        );
+                        product(simd, part, m, &a, &p, &mut out);
                     }
                     t.elapsed().as_secs_f64() / 2000.0
                 })
