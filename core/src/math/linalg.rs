@@ -66,8 +66,8 @@ pub fn unpack_symmetric<const C: usize>(n: usize, p: &[f64], out: &mut [[f64; C]
     }
 }
 
-/// `y[..n] (+)= S x[..n]` for the symmetric `S` packed by [`pack_upper`]. Each entry is the same sum in the
-/// same order as [`mul_nv`] on the full matrix (columns left to right), yet the packed rows are only read
+/// `y[..n] (+)= S x[..n]` for the symmetric `S` packed by [`pack_upper`]. Each entry is the dense row's sum
+/// in column order (left to right), yet the packed rows are only read
 /// contiguously: the part of row `r` left of the diagonal is column `r` above it, so it is accumulated in
 /// `head[r]` while the rows above are walked. Rows go in pairs so that two sums advance at once (a single
 /// one would wait on its own additions).
@@ -109,12 +109,29 @@ pub fn pack_lower<const C: usize>(n: usize, a: &[[f64; C]], out: &mut [f64]) {
     }
 }
 
-/// `y[..m] (+)= a[..m][..n] · x[..n]`.
+/// `y[..m] (+)= a[..m][..n] · x[..n]`, each entry a [`dot`].
 pub fn mul_nv<const CA: usize>(m: usize, n: usize, a: &[[f64; CA]], x: &[f64], y: &mut [f64], acc: bool) {
     for i in 0..m {
-        let s: f64 = a[i][..n].iter().zip(&x[..n]).map(|(p, q)| p * q).sum();
+        let s = dot(&a[i][..n], &x[..n]);
         y[i] = if acc { y[i] + s } else { s };
     }
+}
+
+/// `a · b` over the shorter length, with four partial sums so that the multiply-adds pipeline (a single
+/// running sum serializes on its own latency, and cannot be vectorized without changing its rounding).
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 /// `y[..n] (+)= a[..m][..n]ᵀ · x[..m]`.
@@ -400,6 +417,11 @@ mod tests {
         assert!(!cholesky(2, &mut [[1.0, 2.0], [2.0, 1.0]]));
     }
 
+    /// `Σ_{j<n} a[j] x[j]`, left to right.
+    fn sequential_sum(n: usize, a: &[f64], x: &[f64]) -> f64 {
+        (0..n).fold(0.0, |s, j| s + a[j] * x[j])
+    }
+
     #[test]
     fn packed_storage_gives_the_dense_results() {
         let a = [
@@ -415,10 +437,9 @@ mod tests {
         unpack_symmetric(n, &up, &mut full);
         assert_eq!(full, a);
         let x = [0.3, -1.7, 2.9, 0.11];
-        let (mut y1, mut y2) = ([1.0; 4], [1.0; 4]);
-        mul_nv(n, n, &a, &x, &mut y1, true);
+        let mut y2 = [1.0; 4];
         mul_sym_packed_v(n, &up, &x, &mut y2, true);
-        assert_eq!(y1, y2);
+        assert_eq!(y2, core::array::from_fn(|i| 1.0 + sequential_sum(n, &a[i], &x)));
         // Exactly the dense sums, for odd and even sizes.
         for m in [1, 2, 5, 36, 37] {
             let s: [[f64; 37]; 37] = core::array::from_fn(|i| {
@@ -427,9 +448,10 @@ mod tests {
             let mut sp = [0.0; packed_len(37)];
             pack_upper(m, &s, &mut sp);
             let x: [f64; 37] = core::array::from_fn(|i| libm::cos(3.0 * i as f64) * 1e3);
-            let (mut y1, mut y2) = ([0.0; 37], [0.0; 37]);
-            mul_nv(m, m, &s, &x, &mut y1, false);
+            let mut y2 = [0.0; 37];
             mul_sym_packed_v(m, &sp, &x, &mut y2, false);
+            let y1: [f64; 37] =
+                core::array::from_fn(|i| if i < m { sequential_sum(m, &s[i], &x) } else { 0.0 });
             assert_eq!(y1, y2, "size {m}");
         }
         // A factor of a smaller active size (3) in storage for 4.

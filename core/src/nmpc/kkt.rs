@@ -214,16 +214,15 @@ struct Scratch {
     r: [[f64; NF]; NF],
     /// `P_{k+1}`, unpacked; then `P A'` over it, once `P` itself is no longer needed.
     p: [[f64; NX]; NX],
-    /// `P B'`.
+    /// `P B'` (before it: the barrier products' input rows).
     pb: [[f64; NF]; NX],
-    /// `B'ᵀ P`, then `A'ᵀ P`, before they are transposed into `pb` and `p`.
+    /// `B'ᵀ P`, then `A'ᵀ P`, before they are transposed into `pb` and `p` (before them: the barrier
+    /// products' state rows).
     t: [[f64; NX]; NX],
     /// The Cholesky factor of the reduced input Hessian, before it is packed.
     chol: [[f64; NF]; NF],
     w: [[f64; NX]; NLAM],
     wv: [[f64; NF]; NLAM],
-    ya: [[f64; NX]; 4],
-    yb: [[f64; NF]; 4],
 }
 
 /// The steps of [`Kkt::factor_stage`] that build the stage Hessian and the Riccati step in the scratch
@@ -304,67 +303,74 @@ impl Scratch {
     }
 
     /// The barrier rows in stage variables: Δ = E dx + G (dx, dv) with E selecting the body's planar
-    /// coordinates at k and G = [A'; B'] their rows at k + 1; the term is [E; G]ᵀ W [E; G], formed
-    /// through Y = W_bb G so that each body costs one 4-row product.
-    fn add_barriers(&mut self, st: &StageFactor, ap: &[[f64; NX]; NX], nv: usize, has_state: bool) {
+    /// coordinates at k and G = [A'; B'] their rows at k + 1; the term is [E; G]ᵀ W [E; G]. Its G part
+    /// is one product over the bodies with barrier rows, their G rows stacked (`Gᵀ Y`, `Y = W_bb G`, four
+    /// rows a body, in `t` and `pb`, free until [`Scratch::factor_inputs`]); the E part touches the planar
+    /// rows and columns only.
+    fn add_barriers(
+        &mut self,
+        simd: Simd,
+        st: &StageFactor,
+        layout: &StageLayout,
+        ap: &[[f64; NX]; NX],
+        has_state: bool,
+    ) {
+        let nv = layout.nv;
+        const ROWS: usize = 4 * BODIES;
+        let (ga, ya) = self.t.split_at_mut(ROWS);
+        let (gb, yb) = self.pb.split_at_mut(ROWS);
+        let mut n = 0;
         for b in 0..BODIES {
+            if body_slots(layout, b).next().is_none() {
+                continue;
+            }
             let idx = planar_indices(b);
             let w = &st.wb[b];
-            let (ya, yb) = (&mut self.ya, &mut self.yb);
             for i in 0..4 {
-                ya[i] = [0.0; NX];
-                yb[i] = [0.0; NF];
+                let r = n + i;
+                ga[r] = if has_state { ap[idx[i]] } else { [0.0; NX] };
+                gb[r] = st.bp[idx[i]];
+                ya[r] = [0.0; NX];
+                yb[r] = [0.0; NF];
+            }
+            for i in 0..4 {
                 for j in 0..4 {
                     let wbb = w[4 + i][4 + j];
-                    if has_state {
-                        for (y, a) in ya[i].iter_mut().zip(&ap[idx[j]]) {
-                            *y += wbb * a;
-                        }
+                    for (y, g) in ya[n + i].iter_mut().zip(&ga[n + j]) {
+                        *y += wbb * g;
                     }
-                    for (y, bv) in yb[i][..nv].iter_mut().zip(&st.bp[idx[j]][..nv]) {
-                        *y += wbb * bv;
+                    for (y, g) in yb[n + i][..nv].iter_mut().zip(&gb[n + j][..nv]) {
+                        *y += wbb * g;
                     }
                 }
             }
-            for i in 0..4 {
-                let ri = idx[i];
-                for v in 0..nv {
-                    let g = st.bp[ri][v];
-                    for u in 0..nv {
-                        self.r[v][u] += g * yb[i][u];
-                    }
-                }
-                if !has_state {
-                    continue;
-                }
-                for c in 0..NX {
-                    let g = ap[ri][c];
-                    if g != 0.0 {
-                        for (q, y) in self.q[c].iter_mut().zip(&ya[i]) {
-                            *q += g * y;
-                        }
-                    }
-                }
-                for v in 0..nv {
-                    let g = st.bp[ri][v];
-                    for (sv, y) in self.s[v].iter_mut().zip(&ya[i]) {
-                        *sv += g * y;
-                    }
-                }
+            if has_state {
                 // E terms: W_aa on the planar block, W_ab G and its transpose.
-                for j in 0..4 {
-                    self.q[ri][idx[j]] += w[i][j];
-                    let wab = w[i][4 + j];
-                    for c in 0..NX {
-                        let t = wab * ap[idx[j]][c];
-                        self.q[ri][c] += t;
-                        self.q[c][ri] += t;
-                    }
-                    for v in 0..nv {
-                        self.s[v][ri] += wab * st.bp[idx[j]][v];
+                for i in 0..4 {
+                    let ri = idx[i];
+                    for j in 0..4 {
+                        self.q[ri][idx[j]] += w[i][j];
+                        let wab = w[i][4 + j];
+                        for c in 0..NX {
+                            let t = wab * ga[n + j][c];
+                            self.q[ri][c] += t;
+                            self.q[c][ri] += t;
+                        }
+                        for v in 0..nv {
+                            self.s[v][ri] += wab * gb[n + j][v];
+                        }
                     }
                 }
             }
+            n += 4;
+        }
+        if n == 0 {
+            return;
+        }
+        gemm::mul_tn(simd, Part::Full, nv, nv, n, gb, yb, &mut self.r, true);
+        if has_state {
+            gemm::mul_tn(simd, Part::Full, NX, NX, n, ga, ya, &mut self.q, true);
+            gemm::mul_tn(simd, Part::Full, nv, NX, n, gb, ya, &mut self.s, true);
         }
     }
 
@@ -542,8 +548,6 @@ impl Kkt {
                 chol: [[0.0; NF]; NF],
                 w: [[0.0; NX]; NLAM],
                 wv: [[0.0; NF]; NLAM],
-                ya: [[0.0; NX]; 4],
-                yb: [[0.0; NF]; 4],
             },
             p: [[0.0; NX]; N + 1],
             kff: [[0.0; NF]; N],
@@ -607,7 +611,7 @@ impl Kkt {
         sc.objective_and_friction(layout, hx, hu, sigma, &grad);
         st.barrier_weights(layout, sigma, rows);
         sc.add_wrenches(simd, st, hl, layout.nv, has_state);
-        sc.add_barriers(st, ap, layout.nv, has_state);
+        sc.add_barriers(simd, st, layout, ap, has_state);
         sc.factor_inputs(simd, st, ap, layout.nv, has_state)?;
         if has_state {
             sc.cost_to_go(simd, st, ap, layout.nv, &mut head[k - 1].p_next);

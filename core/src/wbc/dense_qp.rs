@@ -236,7 +236,7 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
         let mut largest: f64 = 0.0;
         for k in 0..ne {
             // Reflector v (entries k..N) mapping column k of Aᵀ below the diagonal to zero.
-            let norm = libm::sqrt(dot(&self.aw[k][k..], &self.aw[k][k..]));
+            let norm = libm::sqrt(linalg::dot(&self.aw[k][k..], &self.aw[k][k..]));
             largest = largest.max(norm);
             if norm <= 1e-12 * largest.max(1e-300) || !norm.is_finite() {
                 return false;
@@ -245,11 +245,11 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
             let mut v = [0.0; N];
             v[k..].copy_from_slice(&self.aw[k][k..]);
             v[k] -= alpha;
-            let vv = dot(&v[k..], &v[k..]);
+            let vv = linalg::dot(&v[k..], &v[k..]);
             if vv > 0.0 {
                 // H = I − 2 v vᵀ / vᵀv on the remaining columns of Aᵀ ...
                 for j in k..ne {
-                    let t = 2.0 * dot(&v[k..], &self.aw[j][k..]) / vv;
+                    let t = 2.0 * linalg::dot(&v[k..], &self.aw[j][k..]) / vv;
                     for (a, vi) in self.aw[j][k..].iter_mut().zip(&v[k..]) {
                         *a -= t * vi;
                     }
@@ -272,7 +272,7 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
         // Rᵀ u = b (forward substitution: Rᵀ[k][j] = aw[k][j]), x_p = Y u.
         let mut u = [0.0; N];
         for k in 0..ne {
-            u[k] = (self.b[k] - dot(&self.aw[k][..k], &u[..k])) / self.aw[k][k];
+            u[k] = (self.b[k] - linalg::dot(&self.aw[k][..k], &u[..k])) / self.aw[k][k];
         }
         self.xp = [0.0; N];
         for k in 0..ne {
@@ -290,12 +290,12 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
         // (H Z)ᵀ row j = H z_j (H is symmetric by now).
         for j in 0..nz {
             for i in 0..N {
-                self.hzt[j][i] = dot(&self.h[i], &self.qt[ne + j]);
+                self.hzt[j][i] = linalg::dot(&self.h[i], &self.qt[ne + j]);
             }
         }
         for i in 0..nz {
             for j in 0..=i {
-                let v = dot(&self.qt[ne + i], &self.hzt[j]);
+                let v = linalg::dot(&self.qt[ne + i], &self.hzt[j]);
                 self.hr[i][j] = v;
                 self.hr[j][i] = v;
             }
@@ -303,13 +303,13 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
         let mut grad = self.g;
         let mut j0 = 0.0;
         for i in 0..N {
-            let hx = dot(&self.h[i], &self.xp);
+            let hx = linalg::dot(&self.h[i], &self.xp);
             grad[i] += hx;
             j0 += self.xp[i] * (0.5 * hx + self.g[i]);
         }
         self.j0 = j0;
         for j in 0..nz {
-            self.gr[j] = dot(&self.qt[ne + j], &grad);
+            self.gr[j] = linalg::dot(&self.qt[ne + j], &grad);
         }
         // Z by rows (`hzt` is free again): C Z row by row as a sum of Z's rows, skipping the zeros of C —
         // friction rows have two nonzeros of thirty.
@@ -319,7 +319,7 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
             }
         }
         for r in 0..ni {
-            self.dr[r] = self.d[r] - dot(&self.c[r], &self.xp);
+            self.dr[r] = self.d[r] - linalg::dot(&self.c[r], &self.xp);
             let row = &mut self.cr[r][..nz];
             row.fill(0.0);
             for (k, c) in self.c[r].iter().enumerate() {
@@ -498,7 +498,7 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
     fn lagrangian_gradient_without_equalities(&self) -> [f64; N] {
         let mut grad = self.g;
         for i in 0..N {
-            grad[i] += dot(&self.h[i], &self.x);
+            grad[i] += linalg::dot(&self.h[i], &self.x);
         }
         for r in 0..self.ni {
             for i in 0..N {
@@ -550,23 +550,6 @@ impl<const N: usize, const ME: usize, const MI: usize> DenseQp<N, ME, MI> {
     fn grad_scale(&self) -> f64 {
         self.g.iter().fold(0.0f64, |m, v| m.max(v.abs()))
     }
-}
-
-/// `a · b` over the shorter length, with four partial sums so that the multiply-adds pipeline (a single
-/// running sum serializes on its own latency).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for k in 0..4 {
-            acc[k] += x[k] * y[k];
-        }
-    }
-    let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 #[cfg(test)]
