@@ -27,5 +27,7 @@ eval "$(bash tools/setup-mujoco.sh)"
 cargo build -q --release -p tandem-sim --features mujoco
 export TANDEM_SIM_BRIDGE="$PWD/target/release/tandem-sim"
 cargo test --workspace
+# The flop counter of the benchmarks (feature `flops`), alone: its count is global.
+cargo test -q -p tandem-core --features flops --lib flops
 
 cargo test -p tandem-sim --features mujoco --test mujoco_scene --test mujoco_loop --test estimator_mujoco --test bridge

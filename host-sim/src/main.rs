@@ -529,7 +529,23 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
                 timing.repeats, timing.median, timing.mean, timing.p99, timing.max
             )?;
             if let Some(out) = json {
-                write_json(&out, &result_file(&info, &traj, timing))?;
+                write_json(&out, &result_file(&info, &traj, timing.clone()))?;
+            }
+            if tandem_core::math::flops::take().is_some() {
+                // One more solve from the same start, counted alone.
+                let (counted, _, _) = solve_repeated(&problem, &mut solver, &from, 1, budget);
+                let n = tandem_core::math::flops::take().unwrap_or(0) as f64;
+                let per = n / (counted.iterations.max(1)) as f64;
+                writeln!(
+                    out,
+                    "linear algebra, counted: {:.3} MFLOP per solve, {:.3} MFLOP per iteration ({} iterations, {} \
+                     factorizations); over this build's median time (counting included) {:.2} GFLOP/s",
+                    n * 1e-6,
+                    per * 1e-6,
+                    counted.iterations,
+                    counted.iterations + 1,
+                    n / (timing.median * 1e-3) * 1e-9
+                )?;
             }
             if let Some(n) = cycles {
                 let run = closed_loop(&problem, &mut solver, n);

@@ -17,6 +17,7 @@
 //! (tested to 1e-12 relative), and each is deterministic. A host that needs the firmware's arithmetic bit
 //! for bit asks for [`Simd::Portable`] through the solver's options.
 
+use super::flops;
 use core::sync::atomic::{AtomicU8, Ordering};
 
 /// Which implementation of the products runs.
@@ -172,6 +173,7 @@ fn row_updates<const CA: usize, const CB: usize, const CC: usize>(
         for (i, (ci, &ali)) in c.iter_mut().zip(&al[..m]).enumerate() {
             let from = if part == Part::Upper { j_lo.max(i) } else { j_lo };
             if ali != 0.0 && from < n {
+                flops::add(2 * (n - from));
                 for (cij, blj) in ci[from..n].iter_mut().zip(&bl[from..n]) {
                     *cij += ali * blj;
                 }
@@ -215,7 +217,7 @@ impl Tile {
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 mod avx2 {
-    use super::{Tile, TC, TR};
+    use super::{flops, Tile, TC, TR};
     use core::arch::x86_64::{
         __m256d, _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_setzero_pd, _mm256_storeu_pd,
     };
@@ -262,12 +264,14 @@ mod avx2 {
         c: &mut [[f64; CC]],
     ) -> usize {
         let mut acc: [[__m256d; V]; R] = [[_mm256_setzero_pd(); V]; R];
+        let mut steps = 0;
         for (al, bl) in a.iter().zip(b) {
             let ar = &al[t.i0..t.i0 + R];
             let av: [f64; R] = core::array::from_fn(|r| ar[r]);
             if av.iter().all(|x| *x == 0.0) {
                 continue;
             }
+            steps += 1;
             let bl = &bl[t.j0..t.j0 + V * TC];
             // SAFETY: `bl` holds V·4 values (sliced above).
             let bv: [__m256d; V] =
@@ -286,6 +290,8 @@ mod avx2 {
                 unsafe { _mm256_storeu_pd(sum[r].as_mut_ptr().add(v * TC), acc[r][v]) };
             }
         }
+        // The multiply-adds and the stores' additions.
+        flops::add(steps * 2 * R * V * TC + R * V * TC);
         t.store(sum.as_flattened(), TV * TC, V * TC, c);
         V * TC
     }
@@ -385,6 +391,32 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// The counted operations of a product are what it executes: a dense `aᵀ b` costs `2 m n k` for the
+    /// multiply-adds, and the AVX2 tiles `m n` more for adding their sums into `c`; zero rows of `a` are not
+    /// counted. The only test run with the feature (`cargo test -p tandem-core --features flops --lib
+    /// flops`): the count is global, so nothing may run beside it.
+    #[cfg(feature = "flops")]
+    #[test]
+    fn flops_are_counted_as_executed() {
+        let mut seed = 3;
+        let a: [[f64; 36]; 36] = core::array::from_fn(|_| core::array::from_fn(|_| lcg(&mut seed)));
+        let mut c = [[0.0; 36]; 36];
+        let dense = 2 * 36 * 36 * 36;
+        crate::math::flops::take();
+        mul_tn(Simd::Portable, Part::Full, 36, 36, 36, &a, &a, &mut c, false);
+        assert_eq!(crate::math::flops::take(), Some(dense));
+        let mut sparse = a;
+        for row in sparse.iter_mut().step_by(2) {
+            *row = [0.0; 36];
+        }
+        mul_tn(Simd::Portable, Part::Full, 36, 36, 36, &sparse, &a, &mut c, false);
+        assert_eq!(crate::math::flops::take(), Some(dense / 2));
+        if Simd::detect() == Simd::Avx2Fma {
+            mul_tn(Simd::Avx2Fma, Part::Full, 36, 36, 36, &a, &a, &mut c, false);
+            assert_eq!(crate::math::flops::take(), Some(dense + 36 * 36));
         }
     }
 

@@ -11,6 +11,8 @@
 //! faster than row-update products, but the tiled ones of [`super::gemm`] beat both (the bench prints all
 //! three side by side).
 
+use super::flops;
+
 /// A block of `R` rows of capacity `C`.
 pub type Block<const R: usize, const C: usize> = [[f64; C]; R];
 
@@ -73,6 +75,7 @@ pub fn unpack_symmetric<const C: usize>(n: usize, p: &[f64], out: &mut [[f64; C]
 /// one would wait on its own additions).
 #[inline]
 pub fn mul_sym_packed_v<const C: usize>(n: usize, p: &[f64], x: &[f64; C], y: &mut [f64; C], acc: bool) {
+    flops::add(2 * n * n);
     let mut head = [0.0; C];
     let store = |y: &mut [f64; C], i: usize, s: f64| y[i] = if acc { y[i] + s } else { s };
     let mut rest = p;
@@ -121,6 +124,7 @@ pub fn mul_nv<const CA: usize>(m: usize, n: usize, a: &[[f64; CA]], x: &[f64], y
 /// running sum serializes on its own latency, and cannot be vectorized without changing its rounding).
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
+    flops::add(2 * n);
     let (a, b) = (&a[..n], &b[..n]);
     let mut acc = [0.0; 4];
     let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
@@ -142,6 +146,7 @@ pub fn mul_tv<const CA: usize>(m: usize, n: usize, a: &[[f64; CA]], x: &[f64], y
     for i in 0..m {
         let xi = x[i];
         if xi != 0.0 {
+            flops::add(2 * n);
             for (yj, aij) in y[..n].iter_mut().zip(&a[i][..n]) {
                 *yj += aij * xi;
             }
@@ -153,6 +158,8 @@ pub fn mul_tv<const CA: usize>(m: usize, n: usize, a: &[[f64; CA]], x: &[f64], y
 /// Returns `false` if a pivot is not positive and finite.
 pub fn cholesky<const C: usize>(n: usize, a: &mut [[f64; C]]) -> bool {
     for j in 0..n {
+        // The pivot (2j and a square root), then each entry below it (2j and a division).
+        flops::add((2 * j + 1) * (n - j));
         let mut d = a[j][j];
         for k in 0..j {
             d -= a[j][k] * a[j][k];
@@ -187,6 +194,7 @@ pub fn cholesky_solve_packed(n: usize, l: &[f64], b: &mut [f64]) {
 /// Forward and back substitution with the factor's entries `l(i, j)`, `j ≤ i`, however they are stored.
 #[inline(always)]
 fn cholesky_solve_by(n: usize, l: impl Fn(usize, usize) -> f64, b: &mut [f64]) {
+    flops::add(2 * n * n);
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
@@ -215,6 +223,7 @@ pub fn cholesky_solve_cols<const C: usize, const CB: usize>(
         for k in 0..i {
             let lik = l[i][k];
             if lik != 0.0 {
+                flops::add(2 * m);
                 let (head, tail) = b.split_at_mut(i);
                 for (x, y) in tail[0][..m].iter_mut().zip(&head[k][..m]) {
                     *x -= lik * y;
@@ -222,6 +231,7 @@ pub fn cholesky_solve_cols<const C: usize, const CB: usize>(
             }
         }
         let inv = 1.0 / l[i][i];
+        flops::add(m + 1);
         for x in b[i][..m].iter_mut() {
             *x *= inv;
         }
@@ -230,6 +240,7 @@ pub fn cholesky_solve_cols<const C: usize, const CB: usize>(
         for k in i + 1..n {
             let lki = l[k][i];
             if lki != 0.0 {
+                flops::add(2 * m);
                 let (head, tail) = b.split_at_mut(k);
                 for (x, y) in head[i][..m].iter_mut().zip(&tail[0][..m]) {
                     *x -= lki * y;
@@ -237,6 +248,7 @@ pub fn cholesky_solve_cols<const C: usize, const CB: usize>(
             }
         }
         let inv = 1.0 / l[i][i];
+        flops::add(m + 1);
         for x in b[i][..m].iter_mut() {
             *x *= inv;
         }
@@ -273,7 +285,9 @@ pub fn lu<const C: usize>(n: usize, a: &mut [[f64; C]], piv: &mut [usize]) -> bo
         for i in j + 1..n {
             let f = a[i][j] / d;
             a[i][j] = f;
+            flops::add(1);
             if f != 0.0 {
+                flops::add(2 * (n - j - 1));
                 let (head, tail) = a.split_at_mut(i);
                 for (x, y) in tail[0][j + 1..n].iter_mut().zip(&head[j][j + 1..n]) {
                     *x -= f * y;
@@ -286,6 +300,7 @@ pub fn lu<const C: usize>(n: usize, a: &mut [[f64; C]], piv: &mut [usize]) -> bo
 
 /// Solves `A x = b` in place with the factors from [`lu`].
 pub fn lu_solve<const C: usize>(n: usize, a: &[[f64; C]], piv: &[usize], b: &mut [f64]) {
+    flops::add(n * (2 * n).saturating_sub(1));
     for j in 0..n {
         b.swap(j, piv[j]);
     }
@@ -307,6 +322,7 @@ pub fn lu_solve<const C: usize>(n: usize, a: &[[f64; C]], piv: &[usize], b: &mut
 
 /// Solves `Aᵀ x = b` in place with the factors from [`lu`] (`P A = L U`, so `Aᵀ = Uᵀ Lᵀ P`).
 pub fn lu_solve_t<const C: usize>(n: usize, a: &[[f64; C]], piv: &[usize], b: &mut [f64]) {
+    flops::add(n * (2 * n).saturating_sub(1));
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
@@ -342,6 +358,7 @@ pub fn lu_solve_cols<const C: usize, const CB: usize>(
         for k in 0..i {
             let f = a[i][k];
             if f != 0.0 {
+                flops::add(2 * m);
                 for (x, y) in tail[0][..m].iter_mut().zip(&head[k][..m]) {
                     *x -= f * y;
                 }
@@ -353,12 +370,14 @@ pub fn lu_solve_cols<const C: usize, const CB: usize>(
         for k in i + 1..n {
             let f = a[i][k];
             if f != 0.0 {
+                flops::add(2 * m);
                 for (x, y) in head[i][..m].iter_mut().zip(&tail[k - i - 1][..m]) {
                     *x -= f * y;
                 }
             }
         }
         let inv = 1.0 / a[i][i];
+        flops::add(m + 1);
         for x in head[i][..m].iter_mut() {
             *x *= inv;
         }

@@ -3,6 +3,7 @@
 //! the NMPC's Riccati recursion (its tiled products, with their SIMD path, in [`gemm`]).
 
 pub mod dual;
+pub mod flops;
 pub mod gemm;
 pub mod linalg;
 pub mod rotation;
