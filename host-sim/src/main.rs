@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tandem_core::math::gemm::Simd;
 use tandem_core::model::eval::evaluate;
-use tandem_core::nmpc::{IterationLog, Nmpc, Options};
+use tandem_core::nmpc::{IterationLog, Mode, Nmpc, Options};
 use tandem_mission::instance::load_problem;
 use tandem_mission::scenario::Scenario;
 use tandem_mission::solution::ResultFile;
@@ -22,6 +22,13 @@ use tandem_sim::sweep::{self, default_noise, SweepConfig};
 enum SimdArg {
     Auto,
     Portable,
+}
+
+/// `solve --mode`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ModeArg {
+    Converged,
+    Rti,
 }
 
 #[derive(Parser)]
@@ -84,6 +91,10 @@ enum Command {
         /// has them) or `portable` (the firmware's arithmetic).
         #[arg(long, value_enum, default_value_t = SimdArg::Auto)]
         simd: SimdArg,
+        /// How the `--closed-loop` cycles solve: `converged` or `rti` (one interior-point step per
+        /// cycle from the shifted plan), as the scenario key `[controller] mode`.
+        #[arg(long, value_enum, default_value_t = ModeArg::Converged)]
+        mode: ModeArg,
     },
     /// Simulate a scenario in closed loop (SRB plant, NMPC at 60 Hz) and write its summary, log and plots.
     Run {
@@ -471,6 +482,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             trace,
             closed_loop: cycles,
             simd,
+            mode,
         } => {
             let problem = load_problem(&instance)?;
             let from = match warm {
@@ -487,6 +499,10 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
                 simd: match simd {
                     SimdArg::Auto => Simd::detect(),
                     SimdArg::Portable => Simd::Portable,
+                },
+                mode: match mode {
+                    ModeArg::Converged => Mode::Converged,
+                    ModeArg::Rti => Mode::RealTimeIteration,
                 },
                 ..Options::default()
             }));

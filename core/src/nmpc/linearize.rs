@@ -76,12 +76,15 @@ impl Nmpc {
         }
     }
 
-    /// Linearizes every stage, accumulates the KKT residuals, and factors the Newton system. Returns the
-    /// primal infeasibility, the scaled dual infeasibility and the average complementarity.
+    /// Linearizes every stage, accumulates the KKT residuals, and (with `factor`) factors the Newton
+    /// system. Returns the primal infeasibility, the scaled dual infeasibility and the average
+    /// complementarity. An iteration that cannot step (the last one the cap allows) measures only: the
+    /// factorization is most of an iteration's cost, and a real-time-iteration tick would pay it twice.
     pub(super) fn linearize_and_factor(
         &mut self,
         problem: &Problem,
         lin: Option<&QpLinearization>,
+        factor: bool,
     ) -> Result<(f64, f64, f64), KktError> {
         let m = &problem.model;
         let (grad, _) = friction_rows(&m.friction);
@@ -180,8 +183,10 @@ impl Nmpc {
                 );
                 dual = rx.iter().fold(dual, |a, v| a.max(v.abs()));
             }
-            self.kkt
-                .factor_stage(k, lay, &mut self.jac, &hx, &hu, &self.sigma[k], &self.rows[k])?;
+            if factor {
+                self.kkt
+                    .factor_stage(k, lay, &mut self.jac, &hx, &hu, &self.sigma[k], &self.rows[k])?;
+            }
         }
         // Relaxation stationarity ρ − z − z_r, and the primal residuals.
         let mut primal = 0.0_f64;

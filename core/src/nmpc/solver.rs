@@ -353,7 +353,7 @@ impl Nmpc {
         let mut kkt_res = f64::INFINITY;
         for iter in 0..=opts.max_iter {
             self.evaluate(problem, lin);
-            let (primal, dual, compl) = match self.linearize_and_factor(problem, lin) {
+            let (primal, dual, compl) = match self.linearize_and_factor(problem, lin, iter < opts.max_iter) {
                 Ok(m) => m,
                 Err(_) => {
                     status = Status::NumericalFailure;
@@ -389,7 +389,7 @@ impl Nmpc {
             // the dual residual only makes the barrier weights huge while the multipliers catch up.
             self.newton_step(problem, 1e-5 * primal.max(dual), lin);
         }
-        self.evaluate(problem, lin);
+        // Every exit above follows the evaluation of the iterate it returns: its values and rows are current.
         info.kkt_residual = kkt_res;
         let score = crate::model::eval::evaluate(problem, &self.trajectory());
         info.cost = score.cost.total();
