@@ -95,6 +95,9 @@ enum Command {
         /// cycle from the shifted plan), as the scenario key `[controller] mode`.
         #[arg(long, value_enum, default_value_t = ModeArg::Converged)]
         mode: ModeArg,
+        /// With `--mode rti`: interior-point steps per cycle.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..))]
+        rti_steps: u16,
     },
     /// Simulate a scenario in closed loop (SRB plant, NMPC at 60 Hz) and write its summary, log and plots.
     Run {
@@ -483,6 +486,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             closed_loop: cycles,
             simd,
             mode,
+            rti_steps,
         } => {
             let problem = load_problem(&instance)?;
             let from = match warm {
@@ -502,7 +506,9 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
                 },
                 mode: match mode {
                     ModeArg::Converged => Mode::Converged,
-                    ModeArg::Rti => Mode::RealTimeIteration,
+                    ModeArg::Rti => Mode::RealTimeIteration {
+                        steps: usize::from(rti_steps),
+                    },
                 },
                 ..Options::default()
             }));

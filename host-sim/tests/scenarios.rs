@@ -146,7 +146,7 @@ fn exp3_pushes_breach_briefly_and_the_team_still_arrives() {
 
 /// `[controller] mode = "rti"`: after the first tick (converged from a cold start), one interior-point step
 /// per tick from the shifted plan; the layouts without pushes stay as safe and arrive as with converged
-/// solves (under exp3's pushes they do not: see the README's real-time iteration section).
+/// solves (under exp3's pushes one step a tick is not enough: two are, below).
 #[test]
 fn real_time_iteration_is_safe_and_reaches_the_goal_without_pushes() {
     for name in ["exp1", "exp2", "exp4a", "exp4b"] {
@@ -155,10 +155,26 @@ fn real_time_iteration_is_safe_and_reaches_the_goal_without_pushes() {
         let out = assert_safe_and_at_goal(&scenario);
         assert!(out.steps[0].iterations > 1, "{name}: the first tick iterates");
         assert!(
-            out.steps[1..].iter().all(|st| st.iterations == 1),
+            out.steps[1..].iter().all(|st| st.iterations <= 1),
             "{name}: one step per tick after it"
         );
     }
+}
+
+/// exp3's pushes with two real-time-iteration steps per tick meet the pushes' criterion of the converged
+/// solves (h above −5 cm, every breach shorter than 0.5 s) and arrive.
+#[test]
+fn real_time_iteration_with_two_steps_rides_out_the_pushes() {
+    let mut scenario = shipped("exp3");
+    scenario.controller.mode = SolveMode::Rti;
+    scenario.controller.rti_steps = 2;
+    let out = simulate(&scenario);
+    let s = &out.summary;
+    println!("{}", report(s));
+    assert!(s.reached_goal, "{}", report(s));
+    assert!(s.min_h_m.unwrap() > -0.05, "{}", report(s));
+    assert!(s.longest_h_negative_s < 0.5, "{}", report(s));
+    assert!(out.steps[1..].iter().all(|st| st.iterations <= 2));
 }
 
 /// A run is a function of its scenario file: the same file and seed give the same summary (except the
@@ -212,6 +228,22 @@ fn bad_scenario_files_name_the_problem() {
     assert!(e.contains("plant.payload_mass") && e.contains("positive"), "{e}");
     let e = parse_error(&format!("{MINIMAL}[controller]\npayload_mas = 5.0\n"));
     assert!(e.contains("payload_mas"), "{e}");
+    let e = parse_error(&format!("{MINIMAL}[controller]\nmode = \"fast\"\n"));
+    assert!(e.contains("controller.mode") && e.contains("fast"), "{e}");
+    for steps in [0, 11] {
+        let e = parse_error(&format!(
+            "{MINIMAL}[controller]\nmode = \"rti\"\nrti_steps = {steps}\n"
+        ));
+        assert!(
+            e.contains("controller.rti_steps") && e.contains("from 1 to"),
+            "{e}"
+        );
+    }
+    let e = parse_error(&format!("{MINIMAL}[controller]\nrti_steps = 2\n"));
+    assert!(
+        e.contains("controller.rti_steps") && e.contains("only with"),
+        "{e}"
+    );
     // The goal lies within the margin of an obstacle: no run can end safely.
     let e = parse_error(&format!("{MINIMAL}[[obstacles]]\nxy = [4.2, 0.3]\n"));
     assert!(e.contains("goal.payload_xy") && e.contains("obstacles[0]"), "{e}");

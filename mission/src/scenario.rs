@@ -130,11 +130,14 @@ pub enum SolveMode {
     Rti,
 }
 
-impl SolveMode {
-    pub fn nmpc(self) -> tandem_core::nmpc::Mode {
-        match self {
+impl Controller {
+    /// The NMPC's mode from `mode` and `rti_steps`.
+    pub fn nmpc_mode(&self) -> tandem_core::nmpc::Mode {
+        match self.mode {
             SolveMode::Converged => tandem_core::nmpc::Mode::Converged,
-            SolveMode::Rti => tandem_core::nmpc::Mode::RealTimeIteration,
+            SolveMode::Rti => tandem_core::nmpc::Mode::RealTimeIteration {
+                steps: self.rti_steps,
+            },
         }
     }
 }
@@ -152,6 +155,8 @@ pub struct Controller {
     /// `converged` (every tick iterates to `tol` or `max_iter`) or `rti` (real-time iteration: after the
     /// first tick, one interior-point step per tick from the shifted plan; [`tandem_core::nmpc::Mode`]).
     pub mode: SolveMode,
+    /// With `mode = "rti"`: interior-point steps per tick (1 to `max_iter`).
+    pub rti_steps: usize,
     pub tol: f64,
     pub mu: f64,
     pub fz_max: f64,
@@ -172,6 +177,7 @@ impl Default for Controller {
             robot_mount: [0.0, 0.0, 0.1],
             max_iter: 10,
             mode: SolveMode::Converged,
+            rti_steps: 1,
             tol: 1e-8,
             mu: 0.6,
             fz_max: 150.0,
@@ -309,6 +315,16 @@ impl Scenario {
         positive("controller.payload_mass", c.payload_mass)?;
         if c.max_iter == 0 {
             bail!("key `controller.max_iter`: must be at least 1");
+        }
+        if c.rti_steps == 0 || c.rti_steps > c.max_iter {
+            bail!(
+                "key `controller.rti_steps`: must be from 1 to `controller.max_iter` ({}), got {}",
+                c.max_iter,
+                c.rti_steps
+            );
+        }
+        if c.mode == SolveMode::Converged && c.rti_steps != 1 {
+            bail!("key `controller.rti_steps`: only with `controller.mode = \"rti\"`");
         }
         positive("controller.tol", c.tol)?;
         positive("controller.mu", c.mu)?;

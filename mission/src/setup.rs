@@ -89,7 +89,7 @@ impl<'s> Setup<'s> {
     pub fn options(&self) -> Options {
         Options {
             max_iter: self.scenario.controller.max_iter,
-            mode: self.scenario.controller.mode.nmpc(),
+            mode: self.scenario.controller.nmpc_mode(),
             tol: self.scenario.controller.tol,
             ..Options::default()
         }

@@ -75,11 +75,12 @@ pub enum Mode {
     /// Iterate to the tolerance or the cap, every solve (the paper's setting).
     #[default]
     Converged,
-    /// Real-time iteration: a shifted solve takes one predictor–corrector step from the shifted primal
-    /// and dual iterate, so the barrier target and the linearization carry on from tick to tick instead of
-    /// restarting (as acados' SQP-RTI takes one SQP step). Cold and [`Start::Previous`] solves still
-    /// iterate to the cap: the first tick starts from a converged plan.
-    RealTimeIteration,
+    /// Real-time iteration: a shifted solve takes `steps` predictor–corrector steps (1: acados' SQP-RTI
+    /// takes one SQP step) from the shifted primal and dual iterate, so the barrier target and the
+    /// linearization carry on from tick to tick instead of restarting; fewer than `steps` if it converges
+    /// first. Cold and [`Start::Previous`] solves still iterate to the cap: the first tick starts from a
+    /// converged plan.
+    RealTimeIteration { steps: usize },
 }
 
 /// Solver options.
@@ -346,8 +347,8 @@ impl Nmpc {
         self.merit_nu = 0.0;
 
         let mut opts = self.options;
-        if opts.mode == Mode::RealTimeIteration && !cold && start == Start::Shifted {
-            opts.max_iter = 1;
+        if let (Mode::RealTimeIteration { steps }, false, Start::Shifted) = (opts.mode, cold, start) {
+            opts.max_iter = opts.max_iter.min(steps);
         }
         let mut status = Status::MaxIterations;
         let mut kkt_res = f64::INFINITY;
