@@ -5,7 +5,7 @@ Run from the repository root::
 
     .venv/bin/python tools/bench_side_by_side.py [--repeats 20] [--instances A.json B.json ...]
         [--out-dir out/bench_side_by_side] [--json SUMMARY.json] [--no-build]
-        [--ipopt-threads 1] [--ipopt-warm-primal-only]
+        [--ipopt-threads 1] [--ipopt-warm-primal-only] [--no-flops] [--rti-cycles 100]
 
 Default instances: ``host-sim/tests/data/standstill.json`` and the four criterion bench instances
 ``tests/benches/data/random_00{0..3}.json`` (``tools/make_instances.py --count 4 --seed 3``).
@@ -29,6 +29,16 @@ Per instance, two modes; in each, the two solvers one after the other (never con
     (``warm_start_init_point``, ``mu_init 1e-6``, bound pushes 1e-9; see ipopt_reference.py).
     ``--ipopt-warm-primal-only`` drops the multipliers.
 
+``rti`` (real-time iteration)
+    tandem: ``solve INST --closed-loop C --mode rti``: C cycles on the instance's own model, each one
+    interior-point step from the shifted plan and duals (not a converged solve); its median per cycle
+    against IPOPT's warm solve of the ``warm`` row.
+
+Besides the times, per tandem row: ms per iteration (median / iterations), and, unless ``--no-flops``,
+the linear algebra's counted MFLOP of one solve (``tandem-sim`` built with ``--features flops`` into
+``target/flops``: every kernel counts what it executes) over the median, as GFLOP/s and as a fraction of
+one core's FMA peak measured by ``cargo bench -p tandem-core --bench linalg`` (ten 4-wide FMA chains).
+
 Times are wall-clock per solve call: tandem's ``solve`` (release build) and IPOPT's ``solver(...)``
 call (CasADi SX virtual machine, MUMPS; building the NLP is not timed).  IPOPT runs with one
 OpenBLAS/OpenMP thread by default (``--ipopt-threads``), as tandem runs on one core; left free it
@@ -42,6 +52,7 @@ import argparse
 import copy
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -166,6 +177,46 @@ def tandem_binary() -> str:
     return os.path.join(target, "release", "tandem-sim")
 
 
+def flops_binary() -> str:
+    """``tandem-sim`` built with the core's flop counter (feature ``flops``), in its own target folder."""
+    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target"))
+    return os.path.join(target, "flops", "release", "tandem-sim")
+
+
+def counted_mflop(inst: str, warm: str | None = None) -> float:
+    """The linear algebra's counted MFLOP of one solve (the flops build; its own times are not used)."""
+    cmd = [flops_binary(), "solve", inst, "--max-iter", str(TANDEM_MAX_ITER), "--tol", repr(TOL)]
+    if warm:
+        cmd += ["--warm", warm]
+    out = run(cmd).stdout
+    m = re.search(r"linear algebra, counted: ([0-9.]+) MFLOP per solve", out)
+    if not m:
+        sys.stderr.write(f"no flop count in the output of {' '.join(cmd)}:\n{out}\n")
+        raise SystemExit(2)
+    return float(m.group(1))
+
+
+def fma_peak_gflops() -> float | None:
+    """One core's FMA peak as the core's linalg bench measures it (ten independent 4-wide FMA chains)."""
+    out = run(["cargo", "bench", "-q", "-p", "tandem-core", "--bench", "linalg", "--", "no-criterion-group"]).stdout
+    m = re.search(r"FMA peak \(.*\): ([0-9.]+) GFLOP/s", out)
+    return float(m.group(1)) if m else None
+
+
+def rti_cycles(inst: str, cycles: int) -> dict:
+    """tandem's real-time iteration on the instance's own model: ``--closed-loop`` cycles, one
+    interior-point step each from the shifted plan and duals (``--mode rti``)."""
+    out = run([tandem_binary(), "solve", inst, "--max-iter", "10", "--tol", repr(TOL),
+               "--closed-loop", str(cycles), "--mode", "rti"]).stdout
+    m = re.search(r"closed loop, \d+ warm cycles: iterations \[([0-9, ]*)\]\n  solve ms: median ([0-9.]+)"
+                  r"  mean ([0-9.]+)  p99 ([0-9.]+)", out)
+    if not m:
+        sys.stderr.write(f"no closed-loop timing in:\n{out}\n")
+        raise SystemExit(2)
+    its = [int(v) for v in m.group(1).split(",") if v.strip()]
+    return {"median": float(m.group(2)), "p99": float(m.group(4)), "iterations": max(its) if its else 0}
+
+
 def solve_tandem(inst: str, out: str, repeats: int, warm: str | None = None) -> dict:
     cmd = [tandem_binary(), "solve", inst, "--repeat", str(repeats), "--max-iter", str(TANDEM_MAX_ITER),
            "--tol", repr(TOL), "--json", out]
@@ -217,16 +268,23 @@ def uptime() -> str:
 # Table
 # ----------------------------------------------------------------------------
 
-def row_of(name: str, mode: str, t: dict, i: dict) -> dict:
+def row_of(name: str, mode: str, t: dict, i: dict, mflop: float | None = None,
+           peak: float | None = None) -> dict:
+    """One table row; ``mflop``: the counted linear algebra of tandem's solve, for its GFLOP/s and the
+    fraction of the FMA ``peak``."""
     tm, im = t["solve_ms"], i["solve_ms"]
+    gflops = mflop / tm["median"] if mflop is not None and tm["median"] > 0 else None
     return {
         "instance": name, "mode": mode,
         "tandem": {"median_ms": tm["median"], "p99_ms": tm["p99"], "iterations": t["iterations"],
+                   "ms_per_iteration": tm["median"] / max(t["iterations"], 1),
+                   "mflop": mflop, "gflops": gflops,
+                   "fraction_of_peak": gflops / peak if gflops is not None and peak else None,
                    "status": t["status"], "cost": t["cost"], "max_violation": t.get("max_violation")},
         "ipopt": {"median_ms": im["median"], "p99_ms": im["p99"], "iterations": i["iterations"],
                   "status": i["status"], "cost": i["cost"], "max_violation": i.get("max_violation")},
         "ratio_of_medians": im["median"] / tm["median"] if tm["median"] > 0 else float("inf"),
-        "rel_cost_diff": (t["cost"] - i["cost"]) / abs(i["cost"]),
+        "rel_cost_diff": (t["cost"] - i["cost"]) / abs(i["cost"]) if t.get("cost") is not None else None,
     }
 
 
@@ -235,18 +293,23 @@ def status_mark(s: str) -> str:
 
 
 def print_table(rows: list[dict]) -> None:
-    head = (f"{'instance':<12} {'mode':<5} | {'tandem med':>10} {'p99':>8} {'it':>3} | "
-            f"{'IPOPT med':>10} {'p99':>8} {'it':>3} | {'ratio':>6} | {'rel cost diff':>13}")
+    head = (f"{'instance':<12} {'mode':<5} | {'tandem med':>10} {'p99':>8} {'it':>3} {'ms/it':>6} "
+            f"{'GFLOP/s':>7} {'peak':>5} | {'IPOPT med':>10} {'p99':>8} {'it':>3} | {'ratio':>6} | "
+            f"{'rel cost diff':>13}")
     print(head)
     print("-" * len(head))
     for r in rows:
         t, i = r["tandem"], r["ipopt"]
+        gf = f"{t['gflops']:>7.2f}" if t.get("gflops") is not None else f"{'-':>7}"
+        pk = f"{100 * t['fraction_of_peak']:>4.0f}%" if t.get("fraction_of_peak") is not None else f"{'-':>5}"
+        rc = f"{r['rel_cost_diff']:>+13.2e}" if r["rel_cost_diff"] is not None else f"{'-':>13}"
         print(f"{r['instance']:<12} {r['mode']:<5} | {t['median_ms']:>10.3f} {t['p99_ms']:>8.3f} "
-              f"{t['iterations']:>3} | {i['median_ms']:>10.3f} {i['p99_ms']:>8.3f} {i['iterations']:>3} | "
-              f"{r['ratio_of_medians']:>5.1f}x | {r['rel_cost_diff']:>+13.2e}"
+              f"{t['iterations']:>3} {t['ms_per_iteration']:>6.3f} {gf} {pk} | "
+              f"{i['median_ms']:>10.3f} {i['p99_ms']:>8.3f} {i['iterations']:>3} | "
+              f"{r['ratio_of_medians']:>5.1f}x | {rc}"
               f"{status_mark(t['status']).replace('(', '(tandem ')}"
               f"{status_mark(i['status']).replace('(', '(ipopt ')}")
-    for mode in ("cold", "warm"):
+    for mode in ("cold", "warm", "rti"):
         rs = [r["ratio_of_medians"] for r in rows if r["mode"] == mode]
         if rs:
             g = float(np.exp(np.mean(np.log(rs))))
@@ -267,6 +330,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="OpenBLAS/OpenMP threads for IPOPT (default 1, like tandem; 0: unrestricted)")
     ap.add_argument("--ipopt-warm-primal-only", action="store_true",
                     help="warm-start IPOPT from the shifted primal only (no multipliers)")
+    ap.add_argument("--no-flops", action="store_true",
+                    help="skip the flop count (the flops build of tandem-sim) and the FMA peak (the linalg bench)")
+    ap.add_argument("--rti-cycles", type=int, default=100,
+                    help="closed-loop cycles of the rti row (default 100; 0: no rti row)")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error("--repeats must be >= 1")
@@ -279,6 +346,15 @@ def main(argv: list[str] | None = None) -> int:
     if not os.path.exists(tandem_binary()):
         print(f"error: {tandem_binary()} not found", file=sys.stderr)
         return 2
+    peak = None
+    if not args.no_flops:
+        print("building: cargo build --release -p tandem-sim --features flops (the flop counter)", flush=True)
+        target = os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target"))
+        run(["cargo", "build", "--release", "-p", "tandem-sim", "--features", "flops",
+             "--target-dir", os.path.join(target, "flops")])
+        print("measuring the FMA peak: cargo bench -p tandem-core --bench linalg", flush=True)
+        peak = fma_peak_gflops()
+        print(f"FMA peak: {peak} GFLOP/s", flush=True)
     os.makedirs(args.out_dir, exist_ok=True)
     load_before = uptime()
     print(f"load before: {load_before}", flush=True)
@@ -300,7 +376,8 @@ def main(argv: list[str] | None = None) -> int:
         # Cold.
         t_cold = solve_tandem(inst_path, os.path.join(d, "tandem_cold.json"), args.repeats)
         i_cold = solve_ipopt(inst_path, os.path.join(d, "ipopt_cold.json"), args.repeats)
-        rows.append(row_of(name, "cold", t_cold, i_cold))
+        mflop = None if args.no_flops else counted_mflop(inst_path)
+        rows.append(row_of(name, "cold", t_cold, i_cold, mflop, peak))
         print(f"{name} cold: tandem {t_cold['solve_ms']['median']:.3f} ms, "
               f"IPOPT {i_cold['solve_ms']['median']:.3f} ms", flush=True)
 
@@ -320,9 +397,18 @@ def main(argv: list[str] | None = None) -> int:
         write_json(warm_i_path, warm_i)
         t_warm = solve_tandem(next_path, os.path.join(d, "tandem_warm.json"), args.repeats, warm_t)
         i_warm = solve_ipopt(next_path, os.path.join(d, "ipopt_warm.json"), args.repeats, warm_i_path)
-        rows.append(row_of(name, "warm", t_warm, i_warm))
+        mflop = None if args.no_flops else counted_mflop(next_path, warm_t)
+        rows.append(row_of(name, "warm", t_warm, i_warm, mflop, peak))
         print(f"{name} warm: tandem {t_warm['solve_ms']['median']:.3f} ms, "
               f"IPOPT {i_warm['solve_ms']['median']:.3f} ms", flush=True)
+
+        # Real-time iteration: one step per closed-loop cycle on the model, against IPOPT's warm solve.
+        if args.rti_cycles > 0:
+            r = rti_cycles(inst_path, args.rti_cycles)
+            t_rti = {"solve_ms": {"median": r["median"], "p99": r["p99"]}, "iterations": r["iterations"],
+                     "status": "rti", "cost": None}
+            rows.append(row_of(name, "rti", t_rti, i_warm))
+            print(f"{name} rti: tandem {r['median']:.3f} ms per cycle", flush=True)
 
     load_after = uptime()
     print()
@@ -335,6 +421,13 @@ def main(argv: list[str] | None = None) -> int:
                                 "primal + its own cold-solve multipliers shifted one stage "
                                 "(warm_start_init_point, mu_init 1e-6)"))
     print(f"IPOPT BLAS/OpenMP threads: {args.ipopt_threads or 'unrestricted'}; tandem: 1 thread")
+    if args.rti_cycles > 0:
+        print(f"rti = tandem's real-time iteration, {args.rti_cycles} closed-loop cycles on the instance's own "
+              "model (solve --closed-loop --mode rti: one step per cycle, not a converged solve), against "
+              "IPOPT's warm solve above")
+    if peak:
+        print(f"ms/it = tandem median / iterations; GFLOP/s = its linear algebra's counted MFLOP (the flops "
+              f"build) over the median; peak = of the measured FMA peak, {peak:.1f} GFLOP/s")
     print()
     print_table(rows)
     print()
@@ -343,11 +436,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"files: {args.out_dir}")
     if args.json:
         write_json(args.json, {"repeats": args.repeats, "tol": TOL, "load_before": load_before,
+                               "fma_peak_gflops": peak,
                                "load_after": load_after,
                                "ipopt_threads": args.ipopt_threads,
                                "ipopt_warm": "primal" if args.ipopt_warm_primal_only else "primal+duals",
                                "rows": rows})
-    bad = [r for r in rows if r["tandem"]["status"] != "converged" or r["ipopt"]["status"] != "converged"]
+    bad = [r for r in rows if r["tandem"]["status"] not in ("converged", "rti")
+           or r["ipopt"]["status"] != "converged"]
     if bad:
         print("not converged: " + ", ".join(f"{r['instance']}/{r['mode']}" for r in bad))
     return 0
