@@ -31,6 +31,50 @@ fn body_vector<S: Scalar>(r: &M3<S>, omega: V3<S>, alpha: V3<S>, c: V3<S>) -> [V
     [w, wd, wdd]
 }
 
+/// One side of a mount in the world frame, orders 0, 1, 2 (position, velocity, acceleration): the mount
+/// point `p + R c` and the body's z axis `R e₃`. A robot's coupling rows are the difference of its side
+/// and the payload's ([`robot_rows`]); the structured Jacobians seed one side and hold the other constant.
+#[derive(Clone, Copy, Debug)]
+pub struct MountSide<S> {
+    pub point: [V3<S>; 3],
+    pub axis: [V3<S>; 3],
+}
+
+impl<S: Scalar> MountSide<S> {
+    /// The side of the body with state `x` (12 entries) and accelerations `acc = (p̈, ω̇)` whose mount is
+    /// at `mount` (body frame).
+    pub fn of(x: &[S], acc: (V3<S>, V3<S>), mount: V3<f64>) -> Self {
+        let x = SrbState::from_slice(x);
+        let r = rotation(x.theta);
+        let s = body_vector(&r, x.omega, acc.1, vec3::lift(mount));
+        let z = body_vector(&r, x.omega, acc.1, vec3::lift(V3::new(0.0, 0.0, 1.0)));
+        let com = [x.p, x.v, acc.0];
+        MountSide {
+            point: core::array::from_fn(|o| vec3::add(com[o], s[o])),
+            axis: z,
+        }
+    }
+}
+
+impl MountSide<f64> {
+    /// The side as constants of another scalar type.
+    pub fn lift<S: Scalar>(&self) -> MountSide<S> {
+        MountSide {
+            point: self.point.map(vec3::lift),
+            axis: self.axis.map(vec3::lift),
+        }
+    }
+}
+
+/// `φⁱ`, `φ̇ⁱ` and `φ̈ⁱ` of a robot from its side of the mount and the payload's.
+pub fn robot_rows<S: Scalar>(robot: &MountSide<S>, payload: &MountSide<S>) -> [[S; NPHI_ROBOT]; 3] {
+    core::array::from_fn(|order| {
+        let mount = vec3::sub(robot.point[order], payload.point[order]);
+        let axis = vec3::sub(robot.axis[order], payload.axis[order]);
+        [mount[0], mount[1], mount[2], axis[0], axis[1]]
+    })
+}
+
 /// `φⁱ`, `φ̇ⁱ` and `φ̈ⁱ` of robot `i` from its state `xi`, the payload's state `xl` (12 entries each) and the
 /// two bodies' accelerations `(p̈, ω̇)`.
 pub fn robot_derivatives<S: Scalar>(
@@ -41,24 +85,10 @@ pub fn robot_derivatives<S: Scalar>(
     acc_i: (V3<S>, V3<S>),
     acc_l: (V3<S>, V3<S>),
 ) -> [[S; NPHI_ROBOT]; 3] {
-    let e3 = vec3::lift::<S>(V3::new(0.0, 0.0, 1.0));
-    let (xi, xl) = (SrbState::from_slice(xi), SrbState::from_slice(xl));
-    let (r, rl) = (rotation(xi.theta), rotation(xl.theta));
-    let ((a, alpha), (al, alphal)) = (acc_i, acc_l);
-    let s = body_vector(&r, xi.omega, alpha, vec3::lift(params.robot_mount));
-    let sl = body_vector(&rl, xl.omega, alphal, vec3::lift(params.payload_mounts[i]));
-    let z = body_vector(&r, xi.omega, alpha, e3);
-    let zl = body_vector(&rl, xl.omega, alphal, e3);
-    // Order 0, 1, 2 of the CoM motion of robot and payload.
-    let com = [[xi.p, xl.p], [xi.v, xl.v], [a, al]];
-    core::array::from_fn(|order| {
-        let mount = vec3::sub(
-            vec3::add(com[order][0], s[order]),
-            vec3::add(com[order][1], sl[order]),
-        );
-        let axis = vec3::sub(z[order], zl[order]);
-        [mount[0], mount[1], mount[2], axis[0], axis[1]]
-    })
+    robot_rows(
+        &MountSide::of(xi, acc_i, params.robot_mount),
+        &MountSide::of(xl, acc_l, params.payload_mounts[i]),
+    )
 }
 
 /// `φ`, `φ̇` and `φ̈` of every robot, given the bodies' angular and linear accelerations.

@@ -6,8 +6,8 @@ use crate::math::rotation::rotation;
 use crate::math::scalar::Scalar;
 use crate::math::vec3::{self, M3, V3};
 use crate::model::barrier::{CbfParams, BODIES};
-use crate::model::coupling::NPHI_ROBOT;
 use crate::model::coupling::{self, NPHI};
+use crate::model::coupling::{MountSide, NPHI_ROBOT};
 use crate::model::friction::FrictionParams;
 use crate::model::problem::{ModelParams, Problem};
 use crate::model::srb::{self, SrbParams, SrbState, NX_SRB};
@@ -131,20 +131,10 @@ pub fn jacobians_dual(
     out.values.c = core::array::from_fn(|i| vals[NX + i]);
 }
 
-/// One body's 12 states as dual numbers: seeded (`var`) or constant.
-fn body_duals(x: &[f64; NX], b: usize, seeded: bool) -> [Dual<NX_SRB>; NX_SRB] {
+/// One body's 12 states as dual numbers, each seeded in its own direction.
+fn body_duals(x: &[f64; NX], b: usize) -> [Dual<NX_SRB>; NX_SRB] {
     let o = state_offset(b);
-    core::array::from_fn(|k| {
-        if seeded {
-            Dual::var(x[o + k], k)
-        } else {
-            Dual::c(x[o + k])
-        }
-    })
-}
-
-fn lift_acc(acc: (V3<f64>, V3<f64>)) -> (V3<Dual<NX_SRB>>, V3<Dual<NX_SRB>>) {
-    (vec3::lift(acc.0), vec3::lift(acc.1))
+    core::array::from_fn(|k| Dual::var(x[o + k], k))
 }
 
 /// Forward-Euler values and Jacobians by the problem's structure: each body's dynamics depends on its own
@@ -172,8 +162,16 @@ pub fn jacobians_euler(
     out.a = [[0.0; NX]; NX];
     out.cx = [[0.0; NX]; NPHI];
     let ud: [Dual<NX_SRB>; NU] = core::array::from_fn(|k| Dual::c(u[k]));
+    // Each robot's mount, its side and the payload's, at the point.
+    let body = |b: usize| &x[state_offset(b)..state_offset(b) + NX_SRB];
+    let sides: [(MountSide<f64>, MountSide<f64>); ROBOTS] = core::array::from_fn(|i| {
+        (
+            MountSide::of(body(i), acc[i], p.robot_mount),
+            MountSide::of(body(PAYLOAD), acc[PAYLOAD], p.payload_mounts[i]),
+        )
+    });
     for b in 0..BODIES {
-        let xb = body_duals(x, b, true);
+        let xb = body_duals(x, b);
         let acc_b = if b == PAYLOAD {
             team::payload_accelerations(p, &xb, &ud)
         } else {
@@ -187,25 +185,18 @@ pub fn jacobians_euler(
                 out.a[o + r][o + k] = if r == k { 1.0 } else { 0.0 } + ts * d[r].d[k];
             }
         }
-        // Coupling rows touched by this body's state: its own (robot) or both robots' (payload).
+        // Coupling rows touched by this body's state: its own (robot) or both robots' (payload). The other
+        // side of each mount is a constant: formed once in f64 (`sides`), not in dual numbers.
         for i in 0..ROBOTS {
             if b != i && b != PAYLOAD {
                 continue;
             }
-            let (xi, acc_i) = if b == i {
-                (xb, acc_b)
+            let (robot, payload) = if b == PAYLOAD {
+                (sides[i].0.lift(), MountSide::of(&xb, acc_b, p.payload_mounts[i]))
             } else {
-                (body_duals(x, i, false), lift_acc(acc[i]))
+                (MountSide::of(&xb, acc_b, p.robot_mount), sides[i].1.lift())
             };
-            let (xl, acc_l) = if b == PAYLOAD {
-                (xb, acc_b)
-            } else {
-                (body_duals(x, PAYLOAD, false), lift_acc(acc[PAYLOAD]))
-            };
-            let rows = coupling::combine(
-                &m.baumgarte,
-                &coupling::robot_derivatives(p, i, &xi, &xl, acc_i, acc_l),
-            );
+            let rows = coupling::combine(&m.baumgarte, &coupling::robot_rows(&robot, &payload));
             for (r, row) in rows.iter().enumerate() {
                 for k in 0..NX_SRB {
                     out.cx[NPHI_ROBOT * i + r][o + k] = row.d[k];
