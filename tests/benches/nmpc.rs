@@ -11,7 +11,8 @@
 //!   `next = p.shifted(&plan.x[1])`. Timed: `solve(&next, Start::Shifted)` with the default options,
 //!   every iteration from the same stored solution of `p` (the workspace is re-made by an untimed cold
 //!   solve of `p` before each timed solve: `Nmpc` is not `Clone`);
-//! - `warm_converged/<instance>`: the same with `max_iter 100, tol 1e-8`.
+//! - `warm_converged/<instance>`: the same with `max_iter 100, tol 1e-8`;
+//! - `warm_rti/<instance>`: the same in real-time-iteration mode (one interior-point step).
 //!
 //! After the criterion runs, one table lists the status, iterations and cost that each case took (solved
 //! once more, outside any timing).
@@ -23,7 +24,7 @@ use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Duration;
 use tandem_core::model::problem::Problem;
-use tandem_core::nmpc::{Nmpc, Options, SolveInfo, Start};
+use tandem_core::nmpc::{Mode, Nmpc, Options, SolveInfo, Start};
 use tandem_mission::instance::load_problem;
 
 /// One benchmark instance: the problem and the closed-loop problem one sample later.
@@ -45,6 +46,14 @@ const INSTANCES: [&str; 5] = [
 /// The paper's setting: 10 iterations at most.
 fn capped() -> Options {
     Options::default()
+}
+
+/// Real-time iteration: a shifted solve takes one interior-point step.
+fn rti() -> Options {
+    Options {
+        mode: Mode::RealTimeIteration { steps: 1 },
+        ..Options::default()
+    }
 }
 
 /// Full convergence.
@@ -145,7 +154,11 @@ fn summary(cases: &[Case]) {
             row(group, &case.name, &info);
         }
     }
-    for (group, options) in [("warm", capped()), ("warm_converged", converged())] {
+    for (group, options) in [
+        ("warm", capped()),
+        ("warm_converged", converged()),
+        ("warm_rti", rti()),
+    ] {
         for case in cases {
             let info = solved(&case.problem, options).solve(&case.next, Start::Shifted);
             row(group, &case.name, &info);
@@ -160,6 +173,7 @@ fn main() {
     bench_cold(&mut c, &cases, "cold_converged", converged());
     bench_warm(&mut c, &cases, "warm", capped());
     bench_warm(&mut c, &cases, "warm_converged", converged());
+    bench_warm(&mut c, &cases, "warm_rti", rti());
     c.final_summary();
     summary(&cases);
 }
