@@ -217,7 +217,7 @@ impl Tile {
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 mod avx2 {
-    use super::{flops, Tile, TC, TR};
+    use super::{Tile, TC, TR};
     use core::arch::x86_64::{
         __m256d, _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_setzero_pd, _mm256_storeu_pd,
     };
@@ -264,6 +264,9 @@ mod avx2 {
         c: &mut [[f64; CC]],
     ) -> usize {
         let mut acc: [[__m256d; V]; R] = [[_mm256_setzero_pd(); V]; R];
+        // Counted only with the feature: a loop-carried counter, even one optimized away at the end,
+        // changes how this loop is compiled (about 50 % more instructions in the tiles, measured).
+        #[cfg(feature = "flops")]
         let mut steps = 0;
         for (al, bl) in a.iter().zip(b) {
             let ar = &al[t.i0..t.i0 + R];
@@ -271,7 +274,10 @@ mod avx2 {
             if av.iter().all(|x| *x == 0.0) {
                 continue;
             }
-            steps += 1;
+            #[cfg(feature = "flops")]
+            {
+                steps += 1;
+            }
             let bl = &bl[t.j0..t.j0 + V * TC];
             // SAFETY: `bl` holds V·4 values (sliced above).
             let bv: [__m256d; V] =
@@ -291,7 +297,8 @@ mod avx2 {
             }
         }
         // The multiply-adds and the stores' additions.
-        flops::add(steps * 2 * R * V * TC + R * V * TC);
+        #[cfg(feature = "flops")]
+        super::flops::add(steps * 2 * R * V * TC + R * V * TC);
         t.store(sum.as_flattened(), TV * TC, V * TC, c);
         V * TC
     }
