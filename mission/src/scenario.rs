@@ -153,7 +153,8 @@ pub struct Controller {
     pub robot_mount: [f64; 3],
     pub max_iter: usize,
     /// `converged` (every tick iterates to `tol` or `max_iter`) or `rti` (real-time iteration: after the
-    /// first tick, one interior-point step per tick from the shifted plan; [`tandem_core::nmpc::Mode`]).
+    /// first tick, `rti_steps` interior-point steps per tick from the shifted plan;
+    /// [`tandem_core::nmpc::Mode`]).
     pub mode: SolveMode,
     /// With `mode = "rti"`: interior-point steps per tick (1 to `max_iter`).
     pub rti_steps: usize,

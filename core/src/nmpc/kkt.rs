@@ -37,9 +37,9 @@ struct StageFactor {
     /// The diagonal blocks of the state Jacobian `A`, one per body: each body's dynamics depends on its own
     /// state only (the bodies interact through the wrench inputs and the coupling rows), whatever the
     /// integrator, so `A` has no other entries. The reduced `A' = A + B_λ T_x` is dense and is not kept:
-    /// the factorization forms it in the caller's Jacobian block ([`StageFactor::eliminate_wrenches`]), a right-hand side applies it
-    /// through its factors ([`StageFactor::ap_mul`], [`StageFactor::ap_t_mul`]). Stage 0 has neither (its
-    /// state is fixed: `dx₀ = 0`).
+    /// the factorization forms it in the caller's Jacobian block ([`StageFactor::eliminate_wrenches`]), a
+    /// right-hand side applies it through its factors ([`StageFactor::ap_mul`], [`StageFactor::ap_t_mul`]).
+    /// Stage 0 has neither (its state is fixed: `dx₀ = 0`).
     a: [[[f64; NX_SRB]; NX_SRB]; BODIES],
     /// Reduced input matrix `B' = B_v + B_λ T_v`.
     bp: [[f64; NF]; NX],

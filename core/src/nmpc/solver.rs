@@ -78,8 +78,8 @@ pub enum Mode {
     /// Real-time iteration: a shifted solve takes `steps` predictor–corrector steps (1: acados' SQP-RTI
     /// takes one SQP step) from the shifted primal and dual iterate, so the barrier target and the
     /// linearization carry on from tick to tick instead of restarting; fewer than `steps` if it converges
-    /// first. Cold and [`Start::Previous`] solves still iterate to the cap: the first tick starts from a
-    /// converged plan.
+    /// first (and none with `steps` 0: the shifted plan as it is, measured). Cold and [`Start::Previous`]
+    /// solves still iterate to the cap: the first tick starts from a converged plan.
     RealTimeIteration { steps: usize },
 }
 
