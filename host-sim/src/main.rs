@@ -512,7 +512,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
                 },
                 ..Options::default()
             }));
-            println!("dense products: {:?}", solver.options.simd);
+            writeln!(out, "dense products: {:?}", solver.options.simd)?;
             if trace {
                 solver.trace = Some(print_iteration);
             }
@@ -560,12 +560,11 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
                 let per = n / (counted.iterations.max(1)) as f64;
                 writeln!(
                     out,
-                    "linear algebra, counted: {:.3} MFLOP per solve, {:.3} MFLOP per iteration ({} iterations, {} \
-                     factorizations); over this build's median time (counting included) {:.2} GFLOP/s",
+                    "linear algebra, counted: {:.3} MFLOP per solve, {:.3} MFLOP per iteration ({} iterations); \
+                     over this build's median time (counting included) {:.2} GFLOP/s",
                     n * 1e-6,
                     per * 1e-6,
                     counted.iterations,
-                    counted.iterations + 1,
                     n / (timing.median * 1e-3) * 1e-9
                 )?;
             }
