@@ -16,7 +16,7 @@
 //! - [`nmpc`]: the interior-point solver of the problem;
 //! - [`wbc`]: the whole-body controller and its dense QP;
 //! - [`control`]: what runs the controllers in time: gait, planner, plan following, estimation, safety;
-//! - [`wire`]: messages that cross a process boundary (Go2 low-level, Unitree RPC).
+//! - [`wire`]: messages that cross a process boundary (Go2 low-level, Unitree RPC, the host–MCU link).
 #![cfg_attr(not(test), no_std)]
 // Unsafe code is refused everywhere but in the SIMD path of `math::gemm` (CPU feature detection and
 // intrinsics), where each block says why it holds.

@@ -1,7 +1,9 @@
 //! Wire messages as plain data: the Unitree Go2's low-level DDS messages ([`go2`]), their checksum
 //! ([`crc`]), Unitree's RPC envelope ([`rpc`], which the `motion_switcher` service speaks), the ROS 2 pose
 //! messages its LiDAR odometry is published as ([`pose`]) and their XCDR1 encoding, so that any transport
-//! (a DDS stack on a host, a serial bridge to an MCU) can carry them without this crate doing I/O.
+//! (a DDS stack on a host, a serial bridge to an MCU) can carry them without this crate doing I/O; and
+//! tandem's own link between a host and a controller on a microcontroller ([`link`]: a versioned,
+//! sequenced, CRC-checked envelope, on a byte stream with COBS framing or on CAN-FD in 64-byte frames).
 //!
 //! A DDS sample is a 4-byte encapsulation header followed by the payload. The messages' `encode`/`decode`
 //! handle the payload; `encode_sample`/`decode_sample` add and strip the header with [`write_header`] and
@@ -10,6 +12,7 @@
 pub mod crc;
 pub mod go2;
 mod layout;
+pub mod link;
 pub mod pose;
 pub mod rpc;
 #[cfg(test)]

@@ -1,0 +1,274 @@
+//! The link's envelope, COBS and CAN-FD transports: round trips, every rejection, and no panic on any input.
+
+use super::can::{segments, CanFrame, Identifier, Reassembler, DATA, LENGTHS};
+use super::cobs::{frame, max_framed, unstuff, StreamDecoder};
+use super::*;
+use proptest::prelude::*;
+
+fn envelope(kind: Kind, seq: u16, body: &[u8]) -> heapless::Vec<u8, MAX_FRAME> {
+    let mut out = [0u8; MAX_FRAME];
+    let n = encode(kind, seq, body, &mut out).unwrap();
+    heapless::Vec::from_slice(&out[..n]).unwrap()
+}
+
+fn body(n: usize, salt: u8) -> heapless::Vec<u8, MAX_BODY> {
+    (0..n).map(|i| (i as u8).wrapping_mul(31) ^ salt).collect()
+}
+
+fn frames(env: &[u8]) -> heapless::Vec<CanFrame, 64> {
+    segments(env).unwrap().collect()
+}
+
+#[test]
+fn envelope_round_trip_and_rejections() {
+    let b = body(100, 7);
+    let env = envelope(Kind::Plan, 0xBEEF, &b);
+    assert_eq!(env.len(), HEADER + 100 + TRAILER);
+    assert_eq!(
+        decode(&env),
+        Ok(Frame {
+            kind: Kind::Plan,
+            seq: 0xBEEF,
+            body: &b
+        })
+    );
+    let mut bad = env.clone();
+    bad[HEADER + 3] ^= 0x10;
+    assert_eq!(decode(&bad), Err(LinkError::Crc));
+    let mut bad = env.clone();
+    bad[0] = 2;
+    assert_eq!(decode(&bad), Err(LinkError::Version(2)));
+    assert_eq!(decode(&env[..env.len() - 1]), Err(LinkError::Short));
+    let mut long = env.clone();
+    long.push(0).unwrap();
+    assert_eq!(decode(&long), Err(LinkError::Trailing));
+    // A kind byte no message has, under a CRC that matches it: refused by kind, not by CRC.
+    let mut bad = env.clone();
+    bad[1] = 9;
+    let n = bad.len() - TRAILER;
+    let crc = crc32_mpeg2(0xFFFF_FFFF, &bad[..n]).to_le_bytes();
+    bad[n..].copy_from_slice(&crc);
+    assert_eq!(decode(&bad), Err(LinkError::Kind(9)));
+    let mut out = [0u8; MAX_FRAME + 8];
+    assert_eq!(
+        encode(Kind::State, 0, &[0; MAX_BODY + 1], &mut out),
+        Err(LinkError::TooLong)
+    );
+    assert_eq!(encode(Kind::State, 0, &b, &mut out[..50]), Err(LinkError::Short));
+}
+
+#[test]
+fn cobs_known_vectors() {
+    // From the COBS paper's and Wikipedia's examples.
+    let cases: [(&[u8], &[u8]); 5] = [
+        (&[0x00], &[0x01, 0x01, 0x00]),
+        (&[0x00, 0x00], &[0x01, 0x01, 0x01, 0x00]),
+        (&[0x11, 0x22, 0x00, 0x33], &[0x03, 0x11, 0x22, 0x02, 0x33, 0x00]),
+        (&[0x11, 0x00, 0x00, 0x00], &[0x02, 0x11, 0x01, 0x01, 0x01, 0x00]),
+        (&[], &[0x01, 0x00]),
+    ];
+    for (raw, stuffed) in cases {
+        let mut out = [0u8; 16];
+        let n = frame(raw, &mut out).unwrap();
+        assert_eq!(&out[..n], stuffed);
+        let mut back = [0u8; 16];
+        let m = unstuff(&stuffed[..stuffed.len() - 1], &mut back).unwrap();
+        assert_eq!(&back[..m], raw);
+    }
+    // 254 non-zero bytes: one full block and an empty one.
+    let raw: heapless::Vec<u8, 254> = (1..=254).collect();
+    let mut out = [0u8; 300];
+    let n = frame(&raw, &mut out).unwrap();
+    assert_eq!((n, out[0], out[255], out[256]), (257, 0xFF, 0x01, 0x00));
+    assert_eq!(unstuff(&[0x03, 0x11], &mut [0u8; 8]), Err(LinkError::Cobs));
+    assert_eq!(unstuff(&[0x02, 0x00], &mut [0u8; 8]), Err(LinkError::Cobs));
+}
+
+#[test]
+fn the_stream_resynchronizes_after_garbage_and_reports_each_bad_frame() {
+    let mut stream = heapless::Vec::<u8, 2048>::new();
+    let mut push = |bytes: &[u8]| stream.extend_from_slice(bytes).unwrap();
+    let mut buf = [0u8; 1024];
+    push(&[0x00, 0x42, 0x17]); // a receiver joining mid-frame
+    push(&[0x00]);
+    let good = envelope(Kind::State, 1, &body(40, 1));
+    let n = frame(&good, &mut buf).unwrap();
+    push(&buf[..n]);
+    let mut corrupt = envelope(Kind::State, 2, &body(40, 2));
+    corrupt[10] ^= 1;
+    let n = frame(&corrupt, &mut buf).unwrap();
+    push(&buf[..n]);
+    let last = envelope(Kind::Fault, 3, &[]);
+    let n = frame(&last, &mut buf).unwrap();
+    push(&buf[..n]);
+    let mut rx = StreamDecoder::default();
+    let mut got = heapless::Vec::<Result<(Kind, u16), LinkError>, 8>::new();
+    for &b in stream.iter() {
+        if let Some(r) = rx.push(b) {
+            got.push(r.map(|f| (f.kind, f.seq))).unwrap();
+        }
+    }
+    assert_eq!(
+        got.as_slice(),
+        [
+            Err(LinkError::Cobs),
+            Ok((Kind::State, 1)),
+            Err(LinkError::Crc),
+            Ok((Kind::Fault, 3))
+        ]
+    );
+}
+
+#[test]
+fn a_stream_frame_longer_than_the_buffer_is_refused_and_the_next_is_read() {
+    let mut rx = StreamDecoder::default();
+    for _ in 0..cobs::MAX_FRAMED + 10 {
+        assert!(rx.push(0x55).is_none());
+    }
+    assert_eq!(rx.push(0).map(|r| r.err()), Some(Some(LinkError::TooLong)));
+    let env = envelope(Kind::Hello, 9, b"tandem");
+    let mut buf = [0u8; 64];
+    let n = frame(&env, &mut buf).unwrap();
+    let got: heapless::Vec<_, 2> = buf[..n]
+        .iter()
+        .filter_map(|&b| rx.push(b).map(|r| r.map(|f| f.body.len())))
+        .collect();
+    assert_eq!(got.as_slice(), [Ok(6)]);
+}
+
+#[test]
+fn can_segments_use_the_identifier_scheme_and_the_lengths_can_fd_has() {
+    let env = envelope(Kind::Commands, 0x0203, &body(200, 3));
+    let f = frames(&env);
+    assert_eq!(f.len(), 4); // 210 bytes: 64 + 64 + 64 + 18 → padded to 20
+    for (i, fr) in f.iter().enumerate() {
+        let id = Identifier::parse(fr.id).unwrap();
+        assert_eq!((id.kind, id.seq, id.count, id.index), (4, 0x03, 4, i as u8));
+        assert!(fr.id < 1 << 29);
+    }
+    let lens: heapless::Vec<usize, 64> = f.iter().map(|fr| usize::from(fr.len)).collect();
+    assert_eq!(lens.as_slice(), [64, 64, 64, 20]);
+    let mut rx = Reassembler::default();
+    let mut done = None;
+    for fr in &f {
+        if let Some(m) = rx.push(fr.id, fr.bytes()).unwrap() {
+            done = Some((m.kind, m.seq, m.body.len()));
+        }
+    }
+    assert_eq!(done, Some((Kind::Commands, 0x0203, 200)));
+    assert_eq!(rx.stats.messages, 1);
+}
+
+/// Feeds the frames `f` in order; every push's result: the sequence number of a completed message, or why not.
+fn feed(rx: &mut Reassembler, f: &[CanFrame]) -> heapless::Vec<Result<Option<u16>, LinkError>, 64> {
+    f.iter()
+        .map(|fr| rx.push(fr.id, fr.bytes()).map(|m| m.map(|m| m.seq)))
+        .collect()
+}
+
+#[test]
+fn reassembly_detects_loss_duplicates_and_reordering() {
+    let a = frames(&envelope(Kind::Plan, 10, &body(150, 1))); // 3 frames
+    let b = frames(&envelope(Kind::Plan, 11, &body(150, 2)));
+    let c = frames(&envelope(Kind::Plan, 12, &body(150, 3)));
+    let d = frames(&envelope(Kind::Plan, 14, &body(10, 4))); // 13 never sent
+
+    let mut rx = Reassembler::default();
+    // a, with its middle frame repeated.
+    let got = feed(&mut rx, &[a[0], a[1], a[1], a[2]]);
+    assert_eq!(
+        got.as_slice(),
+        [Ok(None), Ok(None), Err(LinkError::Duplicate), Ok(Some(10))]
+    );
+    // a again, whole: a duplicated message.
+    assert!(feed(&mut rx, &a).iter().all(|r| *r == Err(LinkError::Duplicate)));
+    // b with its last two frames swapped: dropped.
+    let got = feed(&mut rx, &[b[0], b[2], b[1]]);
+    assert_eq!(got[1], Err(LinkError::OutOfOrder));
+    assert!(got.iter().all(|r| *r != Ok(Some(11))));
+    // c's first frame, then d: c abandoned, the gap of 13 counted.
+    let got = feed(&mut rx, &[c[0], d[0]]);
+    assert_eq!(got.as_slice(), [Ok(None), Ok(Some(14))]);
+    assert_eq!(rx.stats.incomplete, 1);
+    assert_eq!(rx.stats.missing, 1);
+    assert_eq!(rx.stats.messages, 2);
+    // A corrupted byte in a frame is caught by the envelope's CRC.
+    let e = frames(&envelope(Kind::State, 15, &body(100, 5)));
+    let mut bad = e[1];
+    bad.data[5] ^= 0x80;
+    assert_eq!(
+        feed(&mut rx, &[e[0], bad]).as_slice(),
+        [Ok(None), Err(LinkError::Crc)]
+    );
+}
+
+#[test]
+fn reassembly_refuses_frames_outside_the_scheme() {
+    let mut rx = Reassembler::default();
+    let f = frames(&envelope(Kind::State, 1, &body(100, 0)));
+    assert_eq!(
+        rx.push(f[0].id | 1 << 29, f[0].bytes()),
+        Err(LinkError::Identifier)
+    );
+    assert_eq!(rx.push(f[0].id, &f[0].data[..40]), Err(LinkError::SegmentSize));
+    assert_eq!(rx.push(f[0].id, &f[0].data[..9]), Err(LinkError::SegmentSize));
+    let wrong_count = Identifier {
+        count: 3,
+        ..Identifier::parse(f[0].id).unwrap()
+    };
+    assert_eq!(
+        rx.push(wrong_count.id(), f[0].bytes()),
+        Err(LinkError::Identifier)
+    );
+    let index_past = Identifier {
+        index: 2,
+        ..Identifier::parse(f[0].id).unwrap()
+    };
+    assert_eq!(rx.push(index_past.id(), f[0].bytes()), Err(LinkError::Identifier));
+    assert_eq!(rx.stats.rejected, 5);
+    assert_eq!(LENGTHS.len(), 16);
+    assert_eq!(DATA, 64);
+}
+
+proptest! {
+    #[test]
+    fn envelopes_survive_both_transports(
+        len in 0..MAX_BODY, salt in any::<u8>(), seq in any::<u16>()
+    ) {
+        let b = body(len, salt);
+        let env = envelope(Kind::State, seq, &b);
+        let mut stuffed = [0u8; cobs::MAX_FRAMED];
+        let n = frame(&env, &mut stuffed).unwrap();
+        prop_assert!(n <= max_framed(env.len()));
+        prop_assert!(!stuffed[..n - 1].contains(&0));
+        let mut rx = StreamDecoder::default();
+        let got: heapless::Vec<_, 1> = stuffed[..n].iter().filter_map(|&x| rx.push(x).map(|r| r.map(|f| f.body == b.as_slice()))).collect();
+        prop_assert_eq!(got.as_slice(), [Ok(true)]);
+        let mut rx = Reassembler::default();
+        let f = frames(&env);
+        let last = feed(&mut rx, &f);
+        prop_assert_eq!(last.last(), Some(&Ok(Some(seq))));
+    }
+
+    #[test]
+    fn decoders_never_panic_on_arbitrary_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
+        let _ = decode(&bytes);
+        let _ = unstuff(&bytes, &mut [0u8; 700]);
+        let mut rx = StreamDecoder::default();
+        for &b in &bytes {
+            let _ = rx.push(b);
+        }
+    }
+
+    #[test]
+    fn reassembly_never_panics_on_arbitrary_frames(
+        frames in proptest::collection::vec((any::<u32>(), proptest::collection::vec(any::<u8>(), 0..65)), 0..40)
+    ) {
+        let mut rx = Reassembler::default();
+        for (id, data) in &frames {
+            // Identifiers near the scheme's, so that frames get past the first checks.
+            let _ = rx.push(id & 0x1F03_0303, data);
+            let _ = rx.push(*id, data);
+        }
+    }
+}
