@@ -36,7 +36,7 @@ impl Default for SafetyLimits {
 }
 
 /// Why a robot went into damping.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Fault {
     /// No state for `age` seconds.
     Stale { age: f64 },

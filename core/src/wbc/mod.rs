@@ -108,7 +108,7 @@ impl Default for WbcGains {
 }
 
 /// One motor's command in the Go2's low-level form: `τ = τ_ff + kp (q_des − q) + kd (q̇_des − q̇)`.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JointCommand {
     pub tau_ff: f64,
     pub q_des: f64,

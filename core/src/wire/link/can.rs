@@ -12,7 +12,7 @@
 //! [`OutOfOrder`](LinkError::OutOfOrder) (a frame lost, or reordered by a gateway) and drops its message;
 //! a message abandoned for a new one and gaps in the sequence numbers are counted ([`LinkStats`]).
 
-use super::{decode as decode_envelope, envelope_len, Frame, LinkError, HEADER, MAX_FRAME};
+use super::{decode as decode_envelope, envelope_len, Frame, Kind, LinkError, HEADER, MAX_FRAME};
 
 /// Data bytes of a full CAN-FD frame.
 pub const DATA: usize = 64;
@@ -73,8 +73,9 @@ pub fn segments(envelope: &[u8]) -> Result<impl Iterator<Item = CanFrame> + '_, 
     if envelope_len(head)? != envelope.len() {
         return Err(LinkError::SegmentSize);
     }
+    let kind = Kind::from_byte(head[1])? as u8;
     let count = u8::try_from(envelope.len().div_ceil(DATA)).map_err(|_| LinkError::TooLong)?;
-    let (kind, seq) = (head[1], head[2]);
+    let seq = head[2];
     Ok(envelope.chunks(DATA).zip(0..).map(move |(chunk, index)| {
         let mut data = [0; DATA];
         data[..chunk.len()].copy_from_slice(chunk);

@@ -5,12 +5,13 @@
 //! CAN-FD bus, where [`can`] cuts an envelope into 64-byte frames and reassembles it.
 //!
 //! Envelope, little endian: `version: u8, kind: u8, seq: u16, len: u16, body: [u8; len], crc: u32`, the
-//! CRC-32/MPEG-2 ([`crc32_mpeg2`]) of everything before it. The bodies are the messages' own encodings.
+//! CRC-32/MPEG-2 ([`crc32_mpeg2`]) of everything before it. The bodies are the [`messages`], postcard-encoded.
 //!
 //! Every decoder here takes arbitrary bytes: it never panics and says why it rejects ([`LinkError`]).
 
 pub mod can;
 pub mod cobs;
+pub mod messages;
 #[cfg(test)]
 mod tests;
 
@@ -78,6 +79,11 @@ pub enum LinkError {
     /// CAN: an identifier outside this link's scheme (more than 29 bits, no segments, an index past the
     /// count) or that disagrees with the envelope it carries.
     Identifier,
+    /// An envelope of another kind than the message asked for.
+    Unexpected(Kind),
+    /// The body does not decode as its kind's message (a bad tag, a short or overlong varint, bytes left
+    /// over).
+    Body,
     /// CAN: a data length CAN-FD does not have, a segment shorter than 64 bytes before the last, or
     /// segments that do not add up to the envelope's length.
     SegmentSize,
@@ -98,19 +104,29 @@ pub struct Frame<'a> {
 
 /// Writes the envelope of `body` into `out`; returns its length.
 pub fn encode(kind: Kind, seq: u16, body: &[u8], out: &mut [u8]) -> Result<usize, LinkError> {
-    let len = u16::try_from(body.len())
+    if body.len() > MAX_BODY {
+        return Err(LinkError::TooLong);
+    }
+    out.get_mut(HEADER..HEADER + body.len())
+        .ok_or(LinkError::Short)?
+        .copy_from_slice(body);
+    seal(kind, seq, body.len(), out)
+}
+
+/// Completes the envelope whose body of `len` bytes is already in place after the header in `out`: writes
+/// the header and the CRC; returns the envelope's length.
+fn seal(kind: Kind, seq: u16, len: usize, out: &mut [u8]) -> Result<usize, LinkError> {
+    let len16 = u16::try_from(len)
         .ok()
-        .filter(|&l| usize::from(l) <= MAX_BODY)
+        .filter(|_| len <= MAX_BODY)
         .ok_or(LinkError::TooLong)?;
-    let total = HEADER + body.len() + TRAILER;
+    let total = HEADER + len + TRAILER;
     let out = out.get_mut(..total).ok_or(LinkError::Short)?;
-    let (head, rest) = out.split_at_mut(HEADER);
-    head[0] = VERSION;
-    head[1] = kind as u8;
-    head[2..4].copy_from_slice(&seq.to_le_bytes());
-    head[4..6].copy_from_slice(&len.to_le_bytes());
-    rest[..body.len()].copy_from_slice(body);
-    let (signed, crc) = out.split_at_mut(HEADER + body.len());
+    out[0] = VERSION;
+    out[1] = kind as u8;
+    out[2..4].copy_from_slice(&seq.to_le_bytes());
+    out[4..6].copy_from_slice(&len16.to_le_bytes());
+    let (signed, crc) = out.split_at_mut(HEADER + len);
     crc.copy_from_slice(&crc32_mpeg2(0xFFFF_FFFF, signed).to_le_bytes());
     Ok(total)
 }

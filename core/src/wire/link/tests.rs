@@ -272,3 +272,175 @@ proptest! {
         }
     }
 }
+
+mod messages {
+    use super::super::messages::*;
+    use super::*;
+    use crate::control::safety::Fault;
+    use crate::model::team::ROBOTS;
+    use crate::wbc::JointCommand;
+
+    fn state(seed: f64) -> TeamState {
+        let robot = |r: f64| RobotMeasurement {
+            x: core::array::from_fn(|i| seed + r + i as f64 * 0.1),
+            position_std: 0.004,
+            q: core::array::from_fn(|i| -0.5 + i as f64 * 0.01 * r),
+            qd: core::array::from_fn(|i| i as f64 * -1e-3),
+            feet: [Some([1.0, -0.2, 0.0]), None, None, Some([0.7, 0.1, -0.01])],
+        };
+        TeamState {
+            tick: 123_456,
+            t: 2057.75,
+            phase: 0.375,
+            robots: [robot(1.0), robot(2.0)],
+        }
+    }
+
+    fn plan() -> Plan {
+        Plan {
+            tick: 77,
+            failed: false,
+            iterations: 6,
+            grf: core::array::from_fn(|r| core::array::from_fn(|l| [r as f64, l as f64, 37.5])),
+            mount_wrench: [[1.0, -2.0, 3.0, 0.1, 0.2, f64::MIN_POSITIVE]; ROBOTS],
+            x: core::array::from_fn(|k| {
+                core::array::from_fn(|b| core::array::from_fn(|c| (k * 100 + b * 10 + c) as f64))
+            }),
+        }
+    }
+
+    /// Through an envelope, COBS on a stream and CAN-FD frames, `msg` comes back equal; returns the
+    /// envelope's size and its CAN frames.
+    fn both_ways<M: Message + PartialEq + core::fmt::Debug>(msg: &M) -> (usize, usize) {
+        let mut env = [0u8; MAX_FRAME];
+        let n = encode_message(42, msg, &mut env).unwrap();
+        let env = &env[..n];
+        let mut stuffed = [0u8; cobs::MAX_FRAMED];
+        let m = frame(env, &mut stuffed).unwrap();
+        let mut rx = StreamDecoder::default();
+        let mut got = None;
+        for &b in &stuffed[..m] {
+            if let Some(f) = rx.push(b) {
+                let f = f.unwrap();
+                assert_eq!((f.kind, f.seq), (M::KIND, 42));
+                got = Some(decode_message::<M>(&f).unwrap());
+            }
+        }
+        assert_eq!(got.as_ref(), Some(msg));
+        let frames = frames(env);
+        let mut rx = Reassembler::default();
+        let last = frames
+            .iter()
+            .map(|fr| {
+                rx.push(fr.id, fr.bytes())
+                    .unwrap()
+                    .map(|f| decode_message::<M>(&f).unwrap())
+            })
+            .last()
+            .flatten();
+        assert_eq!(last.as_ref(), Some(msg));
+        (n, frames.len())
+    }
+
+    #[test]
+    fn every_message_round_trips_on_both_transports() {
+        assert_eq!(both_ways(&Hello::ours()).1, 1);
+        let (n, can) = both_ways(&state(0.5));
+        assert!(n < 1024 && can <= 16, "{n} bytes, {can} frames");
+        let (n, can) = both_ways(&plan());
+        // The plan's 9 × 3 × 12 states are most of it (2893 bytes here): 46 frames a 60 Hz tick.
+        assert!(n < MAX_FRAME && can <= 48, "{n} bytes, {can} frames");
+        let commands = Commands {
+            tick: 9,
+            robot: 1,
+            joints: core::array::from_fn(|j| JointCommand {
+                tau_ff: j as f64,
+                q_des: -1.2,
+                qd_des: 0.0,
+                kp: 20.0,
+                kd: 1.0,
+            }),
+        };
+        assert!(both_ways(&commands).1 <= 8);
+        for fault in [
+            Fault::Stale { age: 0.012 },
+            Fault::JointLimit { joint: 11, q: -2.7 },
+            Fault::Stop,
+        ] {
+            both_ways(&FaultReport {
+                tick: 3,
+                robot: Some(0),
+                fault,
+            });
+        }
+        // NaN travels as it is, for the receiver's checks to see.
+        let mut s = state(0.0);
+        s.robots[1].q[4] = f64::NAN;
+        let mut env = [0u8; MAX_FRAME];
+        let n = encode_message(1, &s, &mut env).unwrap();
+        let back: TeamState = decode_message(&decode(&env[..n]).unwrap()).unwrap();
+        assert!(back.robots[1].q[4].is_nan());
+    }
+
+    #[test]
+    fn bodies_of_the_wrong_kind_or_shape_are_refused() {
+        let mut env = [0u8; MAX_FRAME];
+        let n = encode_message(5, &Hello::ours(), &mut env).unwrap();
+        let f = decode(&env[..n]).unwrap();
+        assert_eq!(
+            decode_message::<TeamState>(&f),
+            Err(LinkError::Unexpected(Kind::Hello))
+        );
+        let body = heapless::Vec::<u8, 64>::from_slice(f.body).unwrap();
+        // One byte short, one byte over, an Option tag that is neither 0 nor 1.
+        let n = encode(Kind::Hello, 6, &body[..body.len() - 1], &mut env).unwrap();
+        assert_eq!(
+            decode_message::<Hello>(&decode(&env[..n]).unwrap()),
+            Err(LinkError::Body)
+        );
+        let mut over = body.clone();
+        over.push(0).unwrap();
+        let n = encode(Kind::Hello, 7, &over, &mut env).unwrap();
+        assert_eq!(
+            decode_message::<Hello>(&decode(&env[..n]).unwrap()),
+            Err(LinkError::Body)
+        );
+        let report = FaultReport {
+            tick: 1,
+            robot: Some(1),
+            fault: Fault::Crc,
+        };
+        let n = encode_message(8, &report, &mut env).unwrap();
+        let mut body = heapless::Vec::<u8, 64>::from_slice(&env[HEADER..n - TRAILER]).unwrap();
+        assert_eq!(
+            decode_message::<FaultReport>(&decode(&env[..n]).unwrap()),
+            Ok(report)
+        );
+        body[1] = 2; // after the tick's one varint byte: the Option tag of `robot`
+        let n = encode(Kind::Fault, 8, &body, &mut env).unwrap();
+        assert_eq!(
+            decode_message::<FaultReport>(&decode(&env[..n]).unwrap()),
+            Err(LinkError::Body)
+        );
+    }
+
+    #[test]
+    fn a_buffer_too_small_for_the_message_is_short() {
+        let mut out = [0u8; 200];
+        assert_eq!(encode_message(0, &plan(), &mut out), Err(LinkError::Short));
+    }
+
+    proptest! {
+        #[test]
+        fn message_decoders_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..3000)) {
+            for kind in [Kind::Hello, Kind::State, Kind::Plan, Kind::Commands, Kind::Fault] {
+                let f = Frame { kind, seq: 0, body: &bytes };
+                let _ = decode_message::<Hello>(&f);
+                let _ = decode_message::<TeamState>(&f);
+                let _ = decode_message::<Plan>(&f);
+                let _ = decode_message::<Commands>(&f);
+                let _ = decode_message::<FaultReport>(&f);
+            }
+        }
+    }
+}

@@ -1,0 +1,145 @@
+//! The link's messages, each the body of one envelope of its [`Kind`], encoded with `postcard` (serde's
+//! compact, allocation-free format: integers as varints, `f64` as 8 little-endian bytes, `Option` and
+//! `bool` as one tag byte that the decoder checks).
+//!
+//! A tick on the link: the host sends the team's measured [`TeamState`]; the controller answers with each
+//! robot's [`Commands`] and, at the NMPC's ticks, its [`Plan`]. [`Hello`] opens the link both ways and
+//! [`FaultReport`] reports a robot's fault either way.
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use super::{seal, Frame, Kind, LinkError, HEADER, MAX_BODY, VERSION};
+use crate::control::safety::Fault;
+use crate::model::problem::HORIZON;
+use crate::model::srb::NX_SRB;
+use crate::model::team::{BODIES, LEGS, ROBOTS};
+use crate::robot::NUM_JOINTS;
+use crate::wbc::JointCommand;
+
+/// A message of the link: its body's type and the [`Kind`] its envelope carries.
+pub trait Message: Serialize + DeserializeOwned {
+    const KIND: Kind;
+}
+
+/// Both ends' versions and the sizes they were built for; a peer that differs is refused before any
+/// state flows.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Hello {
+    /// The link's version ([`VERSION`]).
+    pub link: u8,
+    /// The sender's software version (major, minor, patch).
+    pub software: [u16; 3],
+    /// The NMPC's horizon and the number of robots the sender was built for.
+    pub horizon: u8,
+    pub robots: u8,
+}
+
+impl Hello {
+    /// This build's hello.
+    pub fn ours() -> Hello {
+        Hello {
+            link: VERSION,
+            software: [0, 1, 0],
+            horizon: HORIZON as u8,
+            robots: ROBOTS as u8,
+        }
+    }
+}
+
+/// One robot as its host measures it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotMeasurement {
+    /// The SRB estimate (FORMULATION.md's `(p, θ, ṗ, ω)`) and the standard deviation of its horizontal
+    /// position (m).
+    pub x: [f64; NX_SRB],
+    pub position_std: f64,
+    /// Joint angles and velocities by motor index.
+    pub q: [f64; NUM_JOINTS],
+    pub qd: [f64; NUM_JOINTS],
+    /// The contact point (world) of each foot in stance, FR, FL, RR, RL; `None` in the air.
+    pub feet: [Option<[f64; 3]>; LEGS],
+}
+
+/// Host to controller, every control tick: both robots' measurements.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TeamState {
+    /// The control tick and the host's time of the measurements (s).
+    pub tick: u64,
+    pub t: f64,
+    /// The gait's phase in [0, 1).
+    pub phase: f64,
+    pub robots: [RobotMeasurement; ROBOTS],
+}
+
+/// Controller to host, at each NMPC tick: the plan's first forces and its states.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    pub tick: u64,
+    /// Whether the solve failed (its GRFs are then the last good ones), and its iterations.
+    pub failed: bool,
+    pub iterations: u8,
+    /// Stage 0's GRFs per robot and foot (N, world).
+    pub grf: [[[f64; 3]; LEGS]; ROBOTS],
+    /// Stage 0's interaction wrench at each robot's mount: force then torque (world).
+    pub mount_wrench: [[f64; 6]; ROBOTS],
+    /// The planned states of every body at stages 0 to N.
+    pub x: [[[f64; NX_SRB]; BODIES]; HORIZON + 1],
+}
+
+/// Controller to host, every control tick: one robot's joint commands by motor index.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Commands {
+    pub tick: u64,
+    pub robot: u8,
+    pub joints: [JointCommand; NUM_JOINTS],
+}
+
+/// Either way: a robot's fault at a tick (`robot` `None`: the team's).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FaultReport {
+    pub tick: u64,
+    pub robot: Option<u8>,
+    pub fault: Fault,
+}
+
+impl Message for Hello {
+    const KIND: Kind = Kind::Hello;
+}
+impl Message for TeamState {
+    const KIND: Kind = Kind::State;
+}
+impl Message for Plan {
+    const KIND: Kind = Kind::Plan;
+}
+impl Message for Commands {
+    const KIND: Kind = Kind::Commands;
+}
+impl Message for FaultReport {
+    const KIND: Kind = Kind::Fault;
+}
+
+/// Writes `msg` in its envelope into `out`; returns the envelope's length.
+pub fn encode_message<M: Message>(seq: u16, msg: &M, out: &mut [u8]) -> Result<usize, LinkError> {
+    let room = out.len().saturating_sub(HEADER + super::TRAILER).min(MAX_BODY);
+    let body = out.get_mut(HEADER..HEADER + room).ok_or(LinkError::Short)?;
+    let len = postcard::to_slice(msg, body)
+        .map_err(|e| match e {
+            postcard::Error::SerializeBufferFull if room < MAX_BODY => LinkError::Short,
+            postcard::Error::SerializeBufferFull => LinkError::TooLong,
+            _ => LinkError::Body,
+        })?
+        .len();
+    seal(M::KIND, seq, len, out)
+}
+
+/// The message an envelope carries, if it is of kind `M` and its body is exactly one `M`.
+pub fn decode_message<M: Message>(frame: &Frame<'_>) -> Result<M, LinkError> {
+    if frame.kind != M::KIND {
+        return Err(LinkError::Unexpected(frame.kind));
+    }
+    match postcard::take_from_bytes(frame.body) {
+        Ok((msg, [])) => Ok(msg),
+        _ => Err(LinkError::Body),
+    }
+}
