@@ -5,11 +5,10 @@ use clap::{Parser, Subcommand, ValueEnum};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use tandem_core::math::gemm::Simd;
 use tandem_core::model::eval::evaluate;
 use tandem_core::nmpc::{IterationLog, Mode, Nmpc, Options};
 use tandem_mission::instance::load_problem;
-use tandem_mission::scenario::Scenario;
+use tandem_mission::scenario::{DenseProducts, Scenario};
 use tandem_mission::solution::ResultFile;
 use tandem_sim::evaluate::EvalReport;
 use tandem_sim::record::read_log;
@@ -17,11 +16,20 @@ use tandem_sim::run::write_outputs;
 use tandem_sim::solve::{closed_loop, result_file, solve_repeated, StartFrom};
 use tandem_sim::sweep::{self, default_noise, SweepConfig};
 
-/// `solve --simd`.
+/// `solve --simd`, `run --simd`: the scenario key `[controller] dense_products` on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum SimdArg {
     Auto,
     Portable,
+}
+
+impl From<SimdArg> for DenseProducts {
+    fn from(arg: SimdArg) -> DenseProducts {
+        match arg {
+            SimdArg::Auto => DenseProducts::Auto,
+            SimdArg::Portable => DenseProducts::Portable,
+        }
+    }
 }
 
 /// `solve --mode`.
@@ -129,6 +137,10 @@ enum Command {
         /// bridge's sensor sample: IMU and encoders; leg odometry, no pose source), not on MuJoCo's truth.
         #[arg(long)]
         estimate: bool,
+        /// Override the scenario's `[controller] dense_products`: `portable` gives every machine the same
+        /// arithmetic, so that runs on two architectures can be compared bit for bit.
+        #[arg(long, value_enum)]
+        simd: Option<SimdArg>,
     },
     /// Monte Carlo robustness of a scenario: true payload mass (model fixed), push magnitude and random
     /// obstacle layouts. Writes sweep.csv, sweep.json and success-rate plots.
@@ -292,8 +304,12 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             plant,
             plan_delay_ms,
             estimate,
+            simd,
         } => {
             let mut sc = Scenario::read(&scenario)?;
+            if let Some(simd) = simd {
+                sc.controller.dense_products = simd.into();
+            }
             if let Some(d) = duration {
                 if !(d.is_finite() && d > 0.0) {
                     anyhow::bail!("--duration must be a positive number of seconds, got {d}");
@@ -500,10 +516,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             let mut solver = Box::new(Nmpc::new(Options {
                 max_iter,
                 tol,
-                simd: match simd {
-                    SimdArg::Auto => Simd::detect(),
-                    SimdArg::Portable => Simd::Portable,
-                },
+                simd: DenseProducts::from(simd).simd(),
                 mode: match mode {
                     ModeArg::Converged => Mode::Converged,
                     ModeArg::Rti => Mode::RealTimeIteration {

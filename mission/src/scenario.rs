@@ -130,6 +130,29 @@ pub enum SolveMode {
     Rti,
 }
 
+/// `[controller] dense_products`: which path the NMPC's dense products take
+/// ([`tandem_core::math::gemm::Simd`]).
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum DenseProducts {
+    /// The fastest this CPU runs (AVX2 + FMA where it has them).
+    #[default]
+    Auto,
+    /// The portable path every target has: the same arithmetic on every machine, bit for bit (an x86_64
+    /// run then equals an aarch64 or Cortex-M one).
+    Portable,
+}
+
+impl DenseProducts {
+    /// The path on this machine.
+    pub fn simd(self) -> tandem_core::math::gemm::Simd {
+        match self {
+            DenseProducts::Auto => tandem_core::math::gemm::Simd::detect(),
+            DenseProducts::Portable => tandem_core::math::gemm::Simd::Portable,
+        }
+    }
+}
+
 impl Controller {
     /// The NMPC's mode from `mode` and `rti_steps`.
     pub fn nmpc_mode(&self) -> tandem_core::nmpc::Mode {
@@ -158,6 +181,8 @@ pub struct Controller {
     pub mode: SolveMode,
     /// With `mode = "rti"`: interior-point steps per tick (1 to `max_iter`).
     pub rti_steps: usize,
+    /// `auto` or `portable` ([`DenseProducts`]).
+    pub dense_products: DenseProducts,
     pub tol: f64,
     pub mu: f64,
     pub fz_max: f64,
@@ -179,6 +204,7 @@ impl Default for Controller {
             max_iter: 10,
             mode: SolveMode::Converged,
             rti_steps: 1,
+            dense_products: DenseProducts::Auto,
             tol: 1e-8,
             mu: 0.6,
             fz_max: 150.0,

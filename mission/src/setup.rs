@@ -91,6 +91,7 @@ impl<'s> Setup<'s> {
             max_iter: self.scenario.controller.max_iter,
             mode: self.scenario.controller.nmpc_mode(),
             tol: self.scenario.controller.tol,
+            simd: self.scenario.controller.dense_products.simd(),
             ..Options::default()
         }
     }
