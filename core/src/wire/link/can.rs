@@ -9,8 +9,9 @@
 //!
 //! One bus delivers frames in order, so the receiver accepts each message's frames only in order: a frame
 //! already seen is a [`Duplicate`](LinkError::Duplicate), one that skips ahead is
-//! [`OutOfOrder`](LinkError::OutOfOrder) (a frame lost, or reordered by a gateway) and drops its message;
-//! a message abandoned for a new one and gaps in the sequence numbers are counted ([`LinkStats`]).
+//! [`OutOfOrder`](LinkError::OutOfOrder) (a frame lost, or reordered by a gateway) and drops its message,
+//! whose remaining frames are refused the same way; a message abandoned for a new one and gaps in the
+//! sequence numbers are counted ([`LinkStats`]).
 
 use super::{decode as decode_envelope, envelope_len, Frame, Kind, LinkError, HEADER, MAX_FRAME};
 
@@ -111,6 +112,13 @@ pub struct LinkStats {
     pub rejected: u32,
 }
 
+/// The sequence number of the last message begun, and whether it was completed.
+#[derive(Clone, Copy, Debug)]
+struct Last {
+    seq: u8,
+    done: bool,
+}
+
 /// The message being reassembled.
 #[derive(Clone, Copy, Debug)]
 struct Progress {
@@ -123,7 +131,7 @@ struct Progress {
 pub struct Reassembler {
     buf: [u8; MAX_FRAME],
     current: Option<Progress>,
-    last_seq: Option<u8>,
+    last: Option<Last>,
     pub stats: LinkStats,
 }
 
@@ -132,7 +140,7 @@ impl Default for Reassembler {
         Reassembler {
             buf: [0; MAX_FRAME],
             current: None,
-            last_seq: None,
+            last: None,
             stats: LinkStats::default(),
         }
     }
@@ -195,13 +203,20 @@ impl Reassembler {
             return Ok(None);
         }
         self.current = None;
+        self.last = Some(Last {
+            seq: id.seq,
+            done: true,
+        });
         Ok(Some(p.total))
     }
 
     /// Starts a message at its first frame, checking its identifier against its envelope's header.
     fn begin(&mut self, id: Identifier, data: &[u8]) -> Result<Progress, LinkError> {
-        if self.last_seq == Some(id.seq) {
-            return Err(LinkError::Duplicate);
+        match self.last {
+            // A message received whole again, or the rest of one dropped for a frame out of order.
+            Some(l) if l.seq == id.seq && l.done => return Err(LinkError::Duplicate),
+            Some(l) if l.seq == id.seq => return Err(LinkError::OutOfOrder),
+            _ => {}
         }
         if id.index != 0 {
             return Err(LinkError::OutOfOrder);
@@ -211,10 +226,13 @@ impl Reassembler {
         if total.div_ceil(DATA) != usize::from(id.count) || head[1] != id.kind || head[2] != id.seq {
             return Err(LinkError::Identifier);
         }
-        if let Some(last) = self.last_seq {
-            self.stats.missing += u32::from(id.seq.wrapping_sub(last).wrapping_sub(1));
+        if let Some(last) = self.last {
+            self.stats.missing += u32::from(id.seq.wrapping_sub(last.seq).wrapping_sub(1));
         }
-        self.last_seq = Some(id.seq);
+        self.last = Some(Last {
+            seq: id.seq,
+            done: false,
+        });
         Ok(Progress { id, next: 0, total })
     }
 }

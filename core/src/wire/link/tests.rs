@@ -184,8 +184,10 @@ fn reassembly_detects_loss_duplicates_and_reordering() {
     assert!(feed(&mut rx, &a).iter().all(|r| *r == Err(LinkError::Duplicate)));
     // b with its last two frames swapped: dropped.
     let got = feed(&mut rx, &[b[0], b[2], b[1]]);
-    assert_eq!(got[1], Err(LinkError::OutOfOrder));
-    assert!(got.iter().all(|r| *r != Ok(Some(11))));
+    assert_eq!(
+        got.as_slice(),
+        [Ok(None), Err(LinkError::OutOfOrder), Err(LinkError::OutOfOrder)]
+    );
     // c's first frame, then d: c abandoned, the gap of 13 counted.
     let got = feed(&mut rx, &[c[0], d[0]]);
     assert_eq!(got.as_slice(), [Ok(None), Ok(Some(14))]);
