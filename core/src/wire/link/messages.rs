@@ -9,7 +9,7 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use super::{seal, Frame, Kind, LinkError, HEADER, MAX_BODY, VERSION};
+use super::{seal, Frame, Kind, LinkError, HEADER, MAX_BODY, TRAILER, VERSION};
 use crate::control::safety::Fault;
 use crate::model::problem::HORIZON;
 use crate::model::srb::NX_SRB;
@@ -35,12 +35,31 @@ pub struct Hello {
     pub robots: u8,
 }
 
+/// A decimal version component of this crate's manifest, read at compile time.
+const fn version_part(digits: &str) -> u16 {
+    let bytes = digits.as_bytes();
+    let mut value: u16 = 0;
+    let mut i = 0;
+    while i < bytes.len() {
+        value = value * 10 + (bytes[i] - b'0') as u16;
+        i += 1;
+    }
+    value
+}
+
+/// This crate's version (major, minor, patch), as [`Hello::software`] carries it.
+pub const SOFTWARE: [u16; 3] = [
+    version_part(env!("CARGO_PKG_VERSION_MAJOR")),
+    version_part(env!("CARGO_PKG_VERSION_MINOR")),
+    version_part(env!("CARGO_PKG_VERSION_PATCH")),
+];
+
 impl Hello {
     /// This build's hello.
     pub fn ours() -> Hello {
         Hello {
             link: VERSION,
-            software: [0, 1, 0],
+            software: SOFTWARE,
             horizon: HORIZON as u8,
             robots: ROBOTS as u8,
         }
@@ -121,7 +140,7 @@ impl Message for FaultReport {
 
 /// Writes `msg` in its envelope into `out`; returns the envelope's length.
 pub fn encode_message<M: Message>(seq: u16, msg: &M, out: &mut [u8]) -> Result<usize, LinkError> {
-    let room = out.len().saturating_sub(HEADER + super::TRAILER).min(MAX_BODY);
+    let room = out.len().saturating_sub(HEADER + TRAILER).min(MAX_BODY);
     let body = out.get_mut(HEADER..HEADER + room).ok_or(LinkError::Short)?;
     let len = postcard::to_slice(msg, body)
         .map_err(|e| match e {

@@ -347,6 +347,10 @@ mod messages {
     #[test]
     fn every_message_round_trips_on_both_transports() {
         assert_eq!(both_ways(&Hello::ours()).1, 1);
+        assert_eq!(
+            SOFTWARE.map(|v| v.to_string()).join("."),
+            env!("CARGO_PKG_VERSION")
+        );
         let (n, can) = both_ways(&state(0.5));
         assert!(n < 1024 && can <= 16, "{n} bytes, {can} frames");
         let (n, can) = both_ways(&plan());
