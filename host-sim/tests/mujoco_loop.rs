@@ -128,8 +128,11 @@ fn the_team_trots_in_place_without_drifting() {
 
 /// Scenario `name` in MuJoCo with plans `plan_delay` s late: both robots up all the way, the team at the
 /// goal, no margin ever breached, a hold at the goal, and from a second into it the payload within the
-/// goal tolerance (2.2 cm and 4.0 cm at most measured in exp1 and exp2).
-fn carried(name: &str, plan_delay: f64) -> RunOutput {
+/// goal tolerance (2.0, 3.2 and 2.3 cm at most measured in exp1, exp2 and exp2 with plans 12 ms late). And
+/// it stands holding the payload: all feet down in the plan from the halt on, and from its third tick on
+/// every foot carries load in MuJoCo (at least 25.5, 26.0 and 24.4 N measured; the lightest foot reads 0 N
+/// at the halt's tick and 5–57 N at the next).
+fn carried(name: &str, plan_delay: f64) {
     let scenario = shipped(name);
     let options = LoopOptions {
         plan_delay,
@@ -154,15 +157,6 @@ fn carried(name: &str, plan_delay: f64) -> RunOutput {
         let d = (st.x[2][0] - goal[0]).hypot(st.x[2][1] - goal[1]);
         assert!(d < scenario.goal.tolerance_m, "t = {}: {d} m", st.t);
     }
-    out
-}
-
-/// exp1 and exp2 in lockstep, [`carried`]; and it stands holding the payload: all feet down in the plan
-/// from the halt on, and from its second tick on every foot carries load in MuJoCo (at least 20.8 N in exp1
-/// and 11.4 N in exp2 measured; the pair landing at the halt reads 0–5 N over its first two ticks).
-fn assert_experiment(name: &str) {
-    let out = carried(name, 0.0);
-    let held = out.summary.held_at_s.unwrap();
     let ts = out.header.ts;
     for st in out.steps.iter().filter(|st| st.t > held - 1e-9) {
         assert!(st.contact.iter().flatten().all(|&c| c), "t = {}", st.t);
@@ -173,22 +167,20 @@ fn assert_experiment(name: &str) {
 
 #[test]
 fn exp1_in_mujoco() {
-    assert_experiment("exp1");
+    carried("exp1", 0.0);
 }
 
 #[test]
 fn exp2_in_mujoco() {
-    assert_experiment("exp2");
+    carried("exp2", 0.0);
 }
 
 /// exp2 with every plan taking effect 12 ms after its measurement, as through the Go2 runtime (solve
 /// median 5.5 ms, p99 11 ms on a 2-core VM): the robots follow the previous plan's stage of the moment
-/// until then, and the heavy payload is carried as in lockstep (smallest joint margin 0.33 rad, lowest
-/// trunk 0.262 m, against 0.36 rad and 0.260 m without the delay, one run each). Not asserted: the
-/// stand's loads from the halt's second tick — with plans late one foot of the diagonal that stood
-/// through the halt reads 0 N at its third tick and 0–5 N over the next 0.15 s, 10–19 N from 0.4 s on
-/// (lockstep: 11 N and more from the second tick), the halted team rolled about 0.07 rad onto its right
-/// feet (0.05 rad in lockstep).
+/// until then, and the heavy payload is carried and held as in lockstep (smallest joint margin 0.42 rad,
+/// lowest trunk 0.270 m, against 0.43 rad and 0.270 m without the delay, one run each). With footholds led
+/// by the reference velocity rather than the measured one, the team came back to its line with its feet
+/// 7–10 cm beside its CoMs, stood so at the halt, and tipped over its right feet 4 s into the hold.
 #[test]
 fn exp2_in_mujoco_with_plans_a_solve_late() {
     carried("exp2", 0.012);
@@ -197,8 +189,8 @@ fn exp2_in_mujoco_with_plans_a_solve_late() {
 /// exp2 with the controllers on the Go2 runtime's estimation (`run --estimate`: leg odometry and the IMU
 /// from the bridge's sensor sample, no pose source) instead of MuJoCo's truth: both robots up, no joint
 /// near its limit, the team at the goal and holding there; MuJoCo's true margin is breached by no more than
-/// the estimate is off (the lockstep loop has no estimation margin). Measured: held from 18.5 s, 6.3 cm from
-/// the goal (the odometry's drift), min h −1.0 cm with the estimate up to 6.3 cm off. With the former 40 ms
+/// the estimate is off (the lockstep loop has no estimation margin). Measured: held from 18.3 s, 5.8 cm from
+/// the goal (the odometry's drift), min h −1.1 cm with the estimate up to 6.1 cm off. With the former 40 ms
 /// touchdown settle robot 1 fell at 16.7 s, as it did through the runtime.
 #[test]
 fn exp2_in_mujoco_on_the_runtimes_estimate() {

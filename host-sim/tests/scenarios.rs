@@ -75,21 +75,23 @@ fn speed(st: &StepRecord) -> f64 {
     st.x[2][6].hypot(st.x[2][7])
 }
 
-/// exp1 stops at its goal: the payload within 5 cm from 16.98 s, the reference there, the trot halted
-/// where the swinging pair lands at 17.30 s. Held, the payload stays within 3.1 mm of the goal, its speed
-/// under 1.6 cm/s and under 0.23 mm/s 2 s later, and it ends 0.1 mm away (measured).
+/// exp1 stops at its goal: the payload within 5 cm from 17.00 s, the reference there, the trot halted
+/// where the swinging pair lands at 17.30 s. Held, the payload stays within 7.3 mm of the goal, its speed
+/// under 3.9 cm/s and under 0.72 mm/s 2 s later, and it ends 0.2 mm away (measured). With footholds led by
+/// the reference velocity instead of the measured one (before the full-order plant showed that feet so
+/// placed lag a team moving across its line) it stopped closer: 3.1 mm, 1.6 cm/s, 0.23 mm/s.
 #[test]
 fn exp1_nominal_payload_is_safe_and_reaches_the_goal() {
     let out = assert_safe_and_at_goal(&shipped("exp1"));
     let at = out.summary.held_at_s.unwrap();
     assert!((17.0..17.5).contains(&at), "held at {at} s");
     let held = held(&out);
-    assert!(held.iter().all(|st| distance(st, [5.0, 0.0]) < 0.004));
-    assert!(held.iter().all(|st| speed(st) < 0.02));
+    assert!(held.iter().all(|st| distance(st, [5.0, 0.0]) < 0.008));
+    assert!(held.iter().all(|st| speed(st) < 0.045));
     assert!(held
         .iter()
         .filter(|st| st.t >= at + 2.0)
-        .all(|st| speed(st) < 0.0005));
+        .all(|st| speed(st) < 0.001));
     assert!(out.summary.final_distance_to_goal_m < 0.0005);
     // Trotting until then: two feet down per robot at every tick of the last second before the hold.
     let mut walking = out.steps.iter().filter(|st| st.t >= at - 1.0 && st.t < at - 1e-9);

@@ -129,7 +129,7 @@ impl Trot {
 }
 
 /// Where a foot should land: under its hip at mid-stance, corrected by the velocity error (Raibert's
-/// heuristic, as in the MIT Cheetah's convex MPC).
+/// heuristic, as in the MIT Cheetah's convex MPC, whose half-stance lead is of the measured velocity).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Footholds {
     /// Nominal foot positions relative to the robot's CoM in its yaw frame (x forward, y left), per leg (m).
@@ -142,8 +142,16 @@ pub struct Footholds {
 
 impl Footholds {
     /// The foothold of `leg` for a touchdown with the CoM at `com_xy` and yaw `yaw`: the nominal point, half
-    /// a stance of the reference velocity ahead (so the foot is under the hip at mid-stance), plus the
-    /// velocity-error term, limited to the reach. On flat ground at height 0.
+    /// a stance of the measured velocity `v` ahead (so the foot is under the hip at mid-stance if the body
+    /// keeps moving as it does), plus the velocity-error term, limited to the reach. On flat ground at
+    /// height 0.
+    ///
+    /// The lead is of the measured velocity, not of the reference `v_ref`: a team moving off its line (round
+    /// an obstacle, or back to the line after one) has no reference velocity across it, and feet led by the
+    /// reference alone landed behind the body by half a stance of that motion. At the halt they stayed
+    /// there: in MuJoCo, exp2's team stood with its feet 7–10 cm to one side of its CoMs, the loads on
+    /// one side's feet, and tipped over them in the hold (plans 12 ms late; with the true payload mass
+    /// in the model it fell in the first turn).
     pub fn foothold(
         &self,
         leg: usize,
@@ -157,7 +165,7 @@ impl Footholds {
         let n = self.nominal[leg];
         let mut d = [0.0; 2];
         for a in 0..2 {
-            d[a] = 0.5 * stance_s * v_ref[a] + self.gain * (v[a] - v_ref[a]);
+            d[a] = 0.5 * stance_s * v[a] + self.gain * (v[a] - v_ref[a]);
         }
         let len = libm::sqrt(d[0] * d[0] + d[1] * d[1]);
         if len > self.reach {
@@ -352,6 +360,11 @@ mod tests {
         // A huge velocity error is clipped to the reach.
         let r = f.foothold(0, [0.0, 0.0], 0.0, [50.0, 0.0], [0.0, 0.0], 0.2);
         assert!((r[0] - (0.19 + 0.12)).abs() < 1e-12);
+        // Moving across a reference along x: the foot leads by half a stance of the motion across it, and
+        // the velocity error adds its gain's share.
+        let a = f.foothold(1, [0.0, 0.0], 0.0, [0.3, -0.2], [0.3, 0.0], 0.2);
+        assert!((a[0] - (0.19 + 0.03)).abs() < 1e-12);
+        assert!((a[1] - (0.14 - 0.02 - 0.006)).abs() < 1e-12, "{a:?}");
     }
 
     /// The swing starts and ends at rest at its end points, peaks `height` above them at mid-swing, and
