@@ -117,6 +117,18 @@ impl Default for Options {
     }
 }
 
+impl Options {
+    /// Every field zero (no iterations): [`Nmpc::BLANK`]'s.
+    pub const BLANK: Options = Options {
+        max_iter: 0,
+        mode: Mode::Converged,
+        tol: 0.0,
+        relax_penalty: 0.0,
+        relax_report: 0.0,
+        simd: Simd::Portable,
+    };
+}
+
 /// What a solve reports beside the plan.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SolveInfo {
@@ -203,45 +215,57 @@ impl Default for Nmpc {
 }
 
 impl Nmpc {
+    /// The solver with every byte zero, options included (no iterations allowed: set
+    /// [`Nmpc::options`] before the first solve, which starts cold). A `static` of it lands in `.bss`, so
+    /// a firmware keeps the 512 KB workspace without a copy in flash or a temporary on its stack, as a
+    /// value returned by [`Nmpc::new`] and written into place would need.
+    pub const BLANK: Nmpc = Nmpc {
+        options: Options::BLANK,
+        trace: None,
+        last_alpha: (0.0, 0.0),
+        it: Iterate::ZERO,
+        trial: Primal::ZERO,
+        layouts: [StageLayout {
+            vidx: [0; super::layout::NF],
+            nv: 0,
+            active: [false; NR],
+        }; N],
+        vals: [StageValues {
+            f: [0.0; NX],
+            c: [0.0; NPHI],
+        }; N],
+        rows: [StageRows::ZERO; N],
+        trial_vals: [StageValues {
+            f: [0.0; NX],
+            c: [0.0; NPHI],
+        }; N],
+        trial_g: [[0.0; NR]; N],
+        jac: StageJacobians::ZERO,
+        kkt: Kkt::new(),
+        step: Step::ZERO,
+        rstep: RowStep::ZERO,
+        aff: SecondOrder::ZERO,
+        gx: [[0.0; NX]; N + 1],
+        gu: [[0.0; NU]; N],
+        sigma: [[0.0; NR]; N],
+        w: [[0.0; NR]; N],
+        defect: [[0.0; NX]; N],
+        coupling: [[0.0; NPHI]; N],
+        prev_contact: [[[false; LEGS]; ROBOTS]; N],
+        has_solution: false,
+        obj_scale: 0.0,
+        penalty: 0.0,
+        merit_nu: 0.0,
+        last_primal: 0.0,
+    };
+
     pub const fn new(options: Options) -> Self {
         Nmpc {
             options,
-            trace: None,
-            last_alpha: (0.0, 0.0),
-            it: Iterate::ZERO,
-            trial: Primal::ZERO,
-            layouts: [StageLayout {
-                vidx: [0; super::layout::NF],
-                nv: 0,
-                active: [false; NR],
-            }; N],
-            vals: [StageValues {
-                f: [0.0; NX],
-                c: [0.0; NPHI],
-            }; N],
-            rows: [StageRows::ZERO; N],
-            trial_vals: [StageValues {
-                f: [0.0; NX],
-                c: [0.0; NPHI],
-            }; N],
-            trial_g: [[0.0; NR]; N],
-            jac: StageJacobians::ZERO,
-            kkt: Kkt::new(),
-            step: Step::ZERO,
-            rstep: RowStep::ZERO,
-            aff: SecondOrder::ZERO,
-            gx: [[0.0; NX]; N + 1],
-            gu: [[0.0; NU]; N],
-            sigma: [[0.0; NR]; N],
-            w: [[0.0; NR]; N],
-            defect: [[0.0; NX]; N],
-            coupling: [[0.0; NPHI]; N],
-            prev_contact: [[[false; LEGS]; ROBOTS]; N],
-            has_solution: false,
             obj_scale: 1.0,
             penalty: 1.0,
-            merit_nu: 0.0,
             last_primal: f64::INFINITY,
+            ..Nmpc::BLANK
         }
     }
 
