@@ -1,4 +1,5 @@
-//! tandem-firmware: the smoke run of the core on a Cortex-M4F.
+//! tandem-firmware: the core on a Cortex-M — the smoke run of the team model (Cortex-M4F) and the whole
+//! controller ([`controller`], Cortex-M7).
 //!
 //! The library holds everything that is not board glue: a fixed, non-trivial evaluation point of the team
 //! model ([`smoke_case`]), the numbers computed there ([`evaluate`]: one step of the discrete dynamics, its
@@ -11,6 +12,8 @@
 //! `coupling[k]`, in that order. Lines starting with `#` are comments.
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
+
+pub mod controller;
 
 use core::fmt::{self, Write};
 

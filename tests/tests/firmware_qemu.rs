@@ -53,14 +53,50 @@ fn require_qemu() {
     }
 }
 
-/// Builds the firmware in its own target dir (the outer `cargo test` holds the lock of the usual one) and
-/// returns the ELF's path.
-fn build_firmware() -> PathBuf {
+/// A firmware build and the QEMU machine it runs on.
+struct Board {
+    /// Its own target dir under `target/` (the outer `cargo test` holds the lock of the usual one).
+    target_dir: &'static str,
+    /// Extra cargo arguments (features, target-cpu).
+    cargo: &'static [&'static str],
+    qemu: &'static [&'static str],
+}
+
+/// The smoke run: Cortex-M4F (single-precision FPU) on `mps2-an386`.
+const M4: Board = Board {
+    target_dir: "firmware",
+    cargo: &[],
+    qemu: &["-cpu", "cortex-m4", "-machine", "mps2-an386"],
+};
+
+/// The whole controller: Cortex-M7 with its double-precision FPU (`target-cpu=cortex-m7`) on
+/// `mps2-an500`, QEMU counting one instruction per nanosecond of virtual time (`-icount shift=0`).
+const M7: Board = Board {
+    target_dir: "firmware-m7",
+    cargo: &[
+        "--features",
+        "controller",
+        "--config",
+        "target.thumbv7em-none-eabihf.rustflags=[\"-C\", \"target-cpu=cortex-m7\"]",
+    ],
+    qemu: &[
+        "-cpu",
+        "cortex-m7",
+        "-machine",
+        "mps2-an500",
+        "-icount",
+        "shift=0",
+    ],
+};
+
+/// Builds the firmware for `board` and returns the ELF's path.
+fn build_firmware(board: &Board) -> PathBuf {
     let root = workspace_root();
-    let target_dir = root.join("target").join("firmware");
+    let target_dir = root.join("target").join(board.target_dir);
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let mut cmd = Command::new(cargo);
     cmd.args(["build", "--release", "-p", "tandem-firmware", "--target", TARGET])
+        .args(board.cargo)
         .current_dir(&root)
         .env("CARGO_TARGET_DIR", &target_dir);
     // A RUSTFLAGS variable would replace the target's rustflags from .cargo/config.toml, and with them the
@@ -81,10 +117,12 @@ fn build_firmware() -> PathBuf {
     elf
 }
 
-/// Runs the ELF under QEMU; returns stdout, stderr and the exit code. Kills QEMU after [`QEMU_TIMEOUT`].
-fn run_qemu(elf: &Path) -> (String, String, Option<i32>) {
+/// Runs the ELF under QEMU as `board` and returns its output, which must end in `# done` with exit status
+/// 0. Kills QEMU after [`QEMU_TIMEOUT`].
+fn run_qemu(elf: &Path, board: &Board) -> String {
     let mut child = Command::new(QEMU)
-        .args(["-cpu", "cortex-m4", "-machine", "mps2-an386", "-nographic"])
+        .args(board.qemu)
+        .arg("-nographic")
         .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
         .arg(elf)
         .stdin(Stdio::null())
@@ -118,11 +156,21 @@ fn run_qemu(elf: &Path) -> (String, String, Option<i32>) {
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    (
+    let (stdout, stderr) = (
         out.join().expect("stdout reader"),
         err.join().expect("stderr reader"),
+    );
+    assert_eq!(
         status.code(),
-    )
+        Some(0),
+        "firmware under qemu exited with {status}\nstderr:\n{stderr}\nstdout tail:\n{}",
+        stdout.lines().rev().take(10).collect::<Vec<_>>().join("\n")
+    );
+    assert!(
+        stdout.lines().any(|l| l == "# done"),
+        "firmware output lacks its `# done` line"
+    );
+    stdout
 }
 
 /// `label = value` lines; `#` lines are comments; anything else is an error.
@@ -149,21 +197,11 @@ fn firmware_under_qemu_matches_host() {
     require_target();
     require_qemu();
     let t0 = Instant::now();
-    let elf = build_firmware();
+    let elf = build_firmware(&M4);
     let t_build = t0.elapsed();
     let t1 = Instant::now();
-    let (stdout, stderr, code) = run_qemu(&elf);
+    let stdout = run_qemu(&elf, &M4);
     let t_run = t1.elapsed();
-    assert_eq!(
-        code,
-        Some(0),
-        "firmware under qemu exited with {code:?}\nstderr:\n{stderr}\nstdout tail:\n{}",
-        stdout.lines().rev().take(10).collect::<Vec<_>>().join("\n")
-    );
-    assert!(
-        stdout.lines().any(|l| l == "# done"),
-        "firmware output lacks its `# done` line"
-    );
 
     let mut host_text = String::new();
     tandem_firmware::write_report(&mut host_text).expect("host report");
@@ -289,4 +327,175 @@ fn comparison_catches_perturbed_values() {
         c.failures
     );
     assert!(c.max_rel > 0.9, "the 1e-300 vs 0 entry has relative difference 1");
+}
+
+/// Section sizes of a 32-bit little-endian ELF by name (its section headers and their string table).
+fn elf_sections(elf: &Path) -> Vec<(String, u64)> {
+    let b = std::fs::read(elf).expect("read the firmware ELF");
+    assert_eq!(&b[..5], b"\x7fELF\x01", "not a 32-bit ELF");
+    let u16_at = |o: usize| u64::from(u16::from_le_bytes([b[o], b[o + 1]]));
+    let u32_at = |o: usize| u64::from(u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]));
+    let (shoff, shentsize, shnum, shstrndx) = (
+        u32_at(0x20) as usize,
+        u16_at(0x2e) as usize,
+        u16_at(0x30) as usize,
+        u16_at(0x32) as usize,
+    );
+    let header = |i: usize| shoff + i * shentsize;
+    let strtab = u32_at(header(shstrndx) + 0x10) as usize;
+    (0..shnum)
+        .map(|i| {
+            let h = header(i);
+            let name_at = strtab + u32_at(h) as usize;
+            let end = b[name_at..]
+                .iter()
+                .position(|&c| c == 0)
+                .expect("a terminated name");
+            let name = String::from_utf8_lossy(&b[name_at..name_at + end]).into_owned();
+            (name, u32_at(h + 0x14))
+        })
+        .collect()
+}
+
+/// The whole controller on a Cortex-M7 (double-precision FPU) under QEMU: exp1's stand and first trot
+/// steps, the NMPC and both robots' WBC steps per tick, every number of every tick bit-identical to the
+/// same code on this host (the portable dense products: the same arithmetic everywhere), the firmware
+/// within 512 KiB of flash and 1 MiB of RAM (statics and the painted stack's high-water mark), and its
+/// instruction counts (QEMU's `-icount shift=0` virtual clock read through SysTick, calibrated by a loop
+/// of known length) printed for the README's table.
+#[test]
+fn the_controller_on_a_cortex_m7_matches_the_host() {
+    use tandem_firmware::controller::{options, write_tick, Controller, NoMeter, TICKS};
+    require_target();
+    require_qemu();
+    let elf = build_firmware(&M7);
+    let stdout = run_qemu(&elf, &M7);
+
+    let mut host_text = String::new();
+    tandem_firmware::write_report(&mut host_text).expect("host report");
+    let mut c = Controller::exp1().expect("exp1's controller");
+    let mut nmpc = Box::new(tandem_core::nmpc::Nmpc::new(options()));
+    let mut wbc = Box::new([c.wbc().unwrap(), c.wbc().unwrap()]);
+    for tick in 0..TICKS {
+        let r = c.tick(&mut nmpc, &mut wbc, &mut NoMeter).expect("a host tick");
+        write_tick(&mut host_text, tick, &r).unwrap();
+    }
+    let host = parse_report(&host_text, "host report");
+    let fw = parse_report(&stdout, "firmware output");
+    let cmp = compare(&host, &fw);
+    assert!(cmp.failures.is_empty(), "{}", cmp.failures.join("\n"));
+    assert_eq!(cmp.bit_diff, 0, "not bit-identical: {}", cmp.worst);
+    let statuses = |text: &str| -> Vec<String> {
+        text.lines()
+            .filter(|l| l.starts_with("# tick "))
+            .map(str::to_string)
+            .collect()
+    };
+    assert_eq!(statuses(&stdout), statuses(&host_text));
+
+    // The counter: 2 instructions per turn of the calibration loop, and a period of exactly 40.
+    let calibration = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("# calibration: "))
+        .expect("a calibration line");
+    let (instructions, periods) = calibration
+        .split_once(" instructions in ")
+        .and_then(|(i, p)| {
+            Some((
+                i.parse::<u64>().ok()?,
+                p.strip_suffix(" periods")?.parse::<u64>().ok()?,
+            ))
+        })
+        .expect("`N instructions in P periods`");
+    assert_eq!(instructions, 40 * periods, "{calibration}");
+    let counts = |name: &str| -> Vec<(u64, u64)> {
+        let prefix = format!("# periods {name} tick ");
+        stdout
+            .lines()
+            .filter_map(|l| l.strip_prefix(prefix.as_str()))
+            .map(|rest| {
+                let (tick, p) = rest.split_once(": ").expect("`tick: periods`");
+                (tick.parse().unwrap(), 40 * p.parse::<u64>().unwrap())
+            })
+            .collect()
+    };
+    let solves = counts("solve");
+    let steps = counts("wbc_step");
+    assert_eq!(solves.len() as u64, TICKS);
+    assert_eq!(steps.len() as u64, 2 * TICKS);
+    let median = |mut v: Vec<u64>| {
+        v.sort_unstable();
+        v[v.len() / 2]
+    };
+    let iterations: Vec<u64> = host
+        .iter()
+        .filter(|(l, _)| l.ends_with(".iterations"))
+        .map(|(_, v)| *v as u64)
+        .collect();
+    let warm: Vec<u64> = solves[1..].iter().map(|s| s.1).collect();
+    let per_iteration: Vec<u64> = solves[1..]
+        .iter()
+        .zip(&iterations[1..])
+        .map(|(s, it)| s.1 / (*it).max(1))
+        .collect();
+
+    let sections = elf_sections(&elf);
+    let size = |name: &str| {
+        sections
+            .iter()
+            .filter(|(n, _)| n == name)
+            .map(|(_, s)| s)
+            .sum::<u64>()
+    };
+    let flash = size(".vector_table") + size(".text") + size(".rodata") + size(".data");
+    let statics = size(".data") + size(".bss") + size(".uninit");
+    let stack: u64 = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("# stack_high_water_bytes: "))
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .expect("a stack line");
+    eprintln!(
+        "cortex-m7 controller: flash {flash} B, static RAM {statics} B, stack high water {stack} B \
+         (RAM {} B); instructions: cold solve {} ({} iterations), warm solve median {} max {}, per \
+         iteration median {}, WBC step median {} max {}",
+        statics + stack,
+        solves[0].1,
+        iterations[0],
+        median(warm.clone()),
+        warm.iter().max().unwrap(),
+        median(per_iteration),
+        median(steps.iter().map(|s| s.1).collect()),
+        steps.iter().map(|s| s.1).max().unwrap(),
+    );
+    assert!(flash <= 512 * 1024, "flash {flash} B > 512 KiB");
+    assert!(
+        statics + stack <= 1024 * 1024,
+        "RAM {} B > 1 MiB",
+        statics + stack
+    );
+}
+
+/// The firmware's exp1 is the scenario file's: the same planner (model, trot, footholds, line, obstacles),
+/// swing height and NMPC options (but the dense products, portable on the firmware) as `tandem-sim run`
+/// builds from `host-sim/scenarios/exp1.toml`.
+#[test]
+fn the_firmware_runs_exp1_as_its_scenario_file_says() {
+    use tandem_firmware::controller::{self, exp1};
+    use tandem_mission::scenario::Scenario;
+    use tandem_mission::setup::Setup;
+    let scenario = Scenario::read(&tandem_testkit::shipped_scenario("exp1")).unwrap();
+    let setup = Setup::new(&scenario).unwrap();
+    let (file, firmware) = (setup.planner(), controller::planner().unwrap());
+    assert_eq!(file.model, firmware.model);
+    assert_eq!(file.gait, firmware.gait);
+    assert_eq!(file.footholds, firmware.footholds);
+    assert_eq!(file.line, firmware.line);
+    assert_eq!(file.obstacles, firmware.obstacles);
+    assert_eq!(scenario.gait.swing_height_m, exp1::SWING_HEIGHT);
+    let (o, f) = (setup.options(), controller::options());
+    assert_eq!(
+        (o.max_iter, o.mode, o.tol, o.relax_penalty, o.relax_report),
+        (f.max_iter, f.mode, f.tol, f.relax_penalty, f.relax_report)
+    );
+    assert_eq!(controller::TS, tandem_mission::setup::TS);
 }
