@@ -168,7 +168,7 @@ pub struct TickReport {
 }
 
 /// The controller's state between ticks; the NMPC and the WBCs live where the caller keeps them (on the
-/// MCU in statics: together 655 KB).
+/// MCU in statics: 651 KB together).
 pub struct Controller {
     planner: Planner,
     desc: RobotDescription,
