@@ -29,8 +29,15 @@ use tandem_core::wbc::{home_configuration, Wbc, WbcGains};
 pub const TS: f64 = 1.0 / 60.0;
 /// WBC period (s): 500 Hz.
 pub const WBC_DT: f64 = 0.002;
-/// Ticks the firmware runs: the half-second stand (30 ticks) and the first trot steps.
+/// Ticks the firmware runs in each pass: the half-second stand (30 ticks) and the first trot steps.
 pub const TICKS: u64 = 36;
+/// The passes the firmware runs and measures, each from exp1's start: the closed-loop modes of the NMPC —
+/// converged solves (exp1's), and the real-time iteration, one predictor–corrector step a tick after a
+/// converged first tick (the scenario key `[controller] mode = "rti"`).
+pub const PASSES: [(&str, Mode); 2] = [
+    ("converged", Mode::Converged),
+    ("rti", Mode::RealTimeIteration { steps: 1 }),
+];
 
 /// exp1 (`host-sim/scenarios/exp1.toml` with the scenario defaults it leaves unset), the numbers the
 /// firmware has no file to read them from; a host test checks them against the scenario's setup.
@@ -77,12 +84,12 @@ pub enum SetupError {
     Wbc,
 }
 
-/// The NMPC's options: exp1's cap and tolerance, the portable dense products (the same arithmetic on the
-/// MCU and on any host).
-pub fn options() -> Options {
+/// The NMPC's options in closed-loop mode `mode`: exp1's cap and tolerance, the portable dense products
+/// (the same arithmetic on the MCU and on any host).
+pub fn options(mode: Mode) -> Options {
     Options {
         max_iter: exp1::MAX_ITER,
-        mode: Mode::Converged,
+        mode,
         tol: exp1::TOL,
         simd: Simd::Portable,
         ..Options::default()
@@ -241,7 +248,7 @@ impl Controller {
         let info = nmpc.solve(&problem, if self.cold { Start::Cold } else { Start::Shifted });
         meter.end(Section::Solve, tick);
         let plan = nmpc.trajectory();
-        self.cold = hold_grfs(&info.status, &plan, &mut self.grf);
+        self.cold = hold_grfs(info.status.outcome(), &plan, &mut self.grf);
         let t0 = tick as f64 * TS;
         let mut tau_ff = [[0.0; NUM_JOINTS]; ROBOTS];
         let mut q_des = [[0.0; NUM_JOINTS]; ROBOTS];
@@ -285,19 +292,19 @@ impl Controller {
     }
 }
 
-/// The report of a tick in the smoke report's `label = value` form (labels `tick[k].…`), the status as a
-/// comment.
-pub fn write_tick(w: &mut impl Write, tick: u64, r: &TickReport) -> fmt::Result {
-    writeln!(w, "# tick {tick}: {}", r.status.as_str())?;
-    writeln!(w, "tick[{tick}].iterations = {:e}", r.iterations as f64)?;
-    writeln!(w, "tick[{tick}].cost = {:e}", r.cost)?;
+/// The report of a tick of pass `pass` in the smoke report's `label = value` form (labels
+/// `PASS.tick[k].…`), the status as a comment.
+pub fn write_tick(w: &mut impl Write, pass: &str, tick: u64, r: &TickReport) -> fmt::Result {
+    writeln!(w, "# {pass} tick {tick}: {}", r.status.as_str())?;
+    writeln!(w, "{pass}.tick[{tick}].iterations = {:e}", r.iterations as f64)?;
+    writeln!(w, "{pass}.tick[{tick}].cost = {:e}", r.cost)?;
     for (k, v) in r.x_next.iter().enumerate() {
-        writeln!(w, "tick[{tick}].x_next[{k}] = {v:e}")?;
+        writeln!(w, "{pass}.tick[{tick}].x_next[{k}] = {v:e}")?;
     }
     for i in 0..ROBOTS {
         for j in 0..NUM_JOINTS {
-            writeln!(w, "tick[{tick}].tau_ff[{i}][{j}] = {:e}", r.tau_ff[i][j])?;
-            writeln!(w, "tick[{tick}].q_des[{i}][{j}] = {:e}", r.q_des[i][j])?;
+            writeln!(w, "{pass}.tick[{tick}].tau_ff[{i}][{j}] = {:e}", r.tau_ff[i][j])?;
+            writeln!(w, "{pass}.tick[{tick}].q_des[{i}][{j}] = {:e}", r.q_des[i][j])?;
         }
     }
     Ok(())
@@ -312,7 +319,7 @@ mod tests {
     #[test]
     fn the_controller_runs_the_stand_and_the_first_steps() {
         let mut c = Controller::exp1().unwrap();
-        let mut nmpc = Box::new(Nmpc::new(options()));
+        let mut nmpc = Box::new(Nmpc::new(options(Mode::Converged)));
         let mut wbc = Box::new([c.wbc().unwrap(), c.wbc().unwrap()]);
         let mut reports = Vec::new();
         for _ in 0..TICKS {

@@ -14,6 +14,7 @@
 #![forbid(unsafe_code)]
 
 pub mod controller;
+pub mod hil;
 
 use core::fmt::{self, Write};
 

@@ -3,58 +3,25 @@
 //! On a Cortex-M (`target_os = "none"`, e.g. `thumbv7em-none-eabihf` under QEMU's `mps2-an386`) it prints
 //! [`tandem_firmware::write_report`] through ARM semihosting; with the feature `controller` (the Cortex-M7
 //! build, `target-cpu=cortex-m7` for its double-precision FPU, QEMU's `mps2-an500`) then exp1's first ticks
-//! of the whole controller ([`tandem_firmware::controller`]) with the instructions each solve and WBC step
-//! took; then the stack high-water mark (cortex-m-rt paints the stack at reset), and exits through
-//! semihosting: status 0 on success, 1 on any failure, panic or hard fault. On the host the same binary
+//! of the whole controller ([`tandem_firmware::controller`]) in each of its
+//! [`PASSES`](tandem_firmware::controller::PASSES), with the instructions each solve and WBC step took; then
+//! the stack high-water mark (cortex-m-rt paints the stack at reset), and exits through semihosting: status
+//! 0 on success, 1 on any failure, panic or hard fault. On the host the same binary
 //! prints the smoke report to stdout.
 #![cfg_attr(target_os = "none", no_std)]
 #![cfg_attr(target_os = "none", no_main)]
 
 #[cfg(target_os = "none")]
+mod board;
+
+#[cfg(target_os = "none")]
 mod firmware {
     use core::fmt::{self, Write};
 
-    use cortex_m_rt::{entry, exception, ExceptionFrame};
+    use cortex_m_rt::entry;
     use cortex_m_semihosting::{debug, hio};
 
-    /// Batches semihosting writes by line: one host call per line instead of one per formatting fragment.
-    struct LineWriter {
-        out: hio::HostStream,
-        buf: [u8; 128],
-        len: usize,
-    }
-
-    impl LineWriter {
-        fn new(out: hio::HostStream) -> Self {
-            LineWriter {
-                out,
-                buf: [0; 128],
-                len: 0,
-            }
-        }
-
-        fn flush(&mut self) -> fmt::Result {
-            let r = self.out.write_all(&self.buf[..self.len]).map_err(|_| fmt::Error);
-            self.len = 0;
-            r
-        }
-    }
-
-    impl Write for LineWriter {
-        fn write_str(&mut self, s: &str) -> fmt::Result {
-            for &b in s.as_bytes() {
-                if self.len == self.buf.len() {
-                    self.flush()?;
-                }
-                self.buf[self.len] = b;
-                self.len += 1;
-                if b == b'\n' {
-                    self.flush()?;
-                }
-            }
-            Ok(())
-        }
-    }
+    use crate::board::LineWriter;
 
     extern "C" {
         // From cortex-m-rt's link.x: the stack grows down from `_stack_start` to at most `_stack_end`.
@@ -104,16 +71,6 @@ mod firmware {
         }
     }
 
-    fn fail(args: fmt::Arguments) -> ! {
-        if let Ok(mut e) = hio::hstderr() {
-            let _ = e.write_fmt(args);
-        }
-        debug::exit(debug::EXIT_FAILURE);
-        loop {
-            cortex_m::asm::wfi();
-        }
-    }
-
     /// The whole controller (feature `controller`, the Cortex-M7 build): exp1's first ticks through the
     /// NMPC and both WBCs, each tick's report, and the instructions each solve and WBC step took.
     #[cfg(feature = "controller")]
@@ -128,7 +85,7 @@ mod firmware {
         use tandem_core::model::team::ROBOTS;
         use tandem_core::nmpc::Nmpc;
         use tandem_core::wbc::Wbc;
-        use tandem_firmware::controller::{options, write_tick, Controller, Meter, Section, TICKS};
+        use tandem_firmware::controller::{options, write_tick, Controller, Meter, Section, PASSES, TICKS};
 
         /// SysTick's reload: it counts down from here at the CPU clock and wraps into [`SysTick`].
         const RELOAD: u32 = 0x00ff_ffff;
@@ -175,6 +132,7 @@ mod firmware {
 
         struct Periods<'w, W: Write> {
             w: &'w mut W,
+            pass: &'static str,
             start: u64,
             result: fmt::Result,
         }
@@ -191,7 +149,7 @@ mod firmware {
                     Section::WbcStep => "wbc_step",
                 };
                 if self.result.is_ok() {
-                    self.result = writeln!(self.w, "# periods {name} tick {tick}: {periods}");
+                    self.result = writeln!(self.w, "# periods {} {name} tick {tick}: {periods}", self.pass);
                 }
             }
         }
@@ -220,7 +178,7 @@ mod firmware {
                 2 * turns,
                 calibrate(turns)
             )?;
-            let Ok(mut controller) = Controller::exp1() else {
+            let Ok(controller) = Controller::exp1() else {
                 return Err(fmt::Error);
             };
             // SAFETY: `run` is called once, from `main`; these are its only references to the statics,
@@ -231,7 +189,6 @@ mod firmware {
                     &mut *core::ptr::addr_of_mut!(WBC),
                 )
             };
-            nmpc.options = options();
             for slot in wbc.iter_mut() {
                 let Ok(w) = controller.wbc() else {
                     return Err(fmt::Error);
@@ -240,32 +197,29 @@ mod firmware {
             }
             // SAFETY: both written just above.
             let wbc = unsafe { &mut *(wbc as *mut [MaybeUninit<Wbc>; ROBOTS] as *mut [Wbc; ROBOTS]) };
-            writeln!(w, "# controller: exp1, {TICKS} ticks")?;
-            for tick in 0..TICKS {
-                let mut meter = Periods {
-                    w: &mut *w,
-                    start: 0,
-                    result: Ok(()),
-                };
-                let report = controller.tick(nmpc, wbc, &mut meter);
-                meter.result?;
-                let Ok(report) = report else {
+            for (pass, mode) in PASSES {
+                writeln!(w, "# controller: exp1, {TICKS} ticks, {pass}")?;
+                let Ok(mut controller) = Controller::exp1() else {
                     return Err(fmt::Error);
                 };
-                write_tick(w, tick, &report)?;
+                nmpc.options = options(mode);
+                for tick in 0..TICKS {
+                    let mut meter = Periods {
+                        w: &mut *w,
+                        pass,
+                        start: 0,
+                        result: Ok(()),
+                    };
+                    let report = controller.tick(nmpc, wbc, &mut meter);
+                    meter.result?;
+                    let Ok(report) = report else {
+                        return Err(fmt::Error);
+                    };
+                    write_tick(w, pass, tick, &report)?;
+                }
             }
             Ok(())
         }
-    }
-
-    #[exception]
-    unsafe fn HardFault(ef: &ExceptionFrame) -> ! {
-        fail(format_args!("hard fault: {ef:?}\n"))
-    }
-
-    #[panic_handler]
-    fn panic(info: &core::panic::PanicInfo) -> ! {
-        fail(format_args!("panic: {info}\n"))
     }
 }
 

@@ -127,7 +127,7 @@ impl NmpcLoop {
             let info = solver.solve(&problem, if cold { Start::Cold } else { Start::Shifted });
             let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
             let plan = solver.trajectory();
-            cold = hold_grfs(&info.status, &plan, &mut grf);
+            cold = hold_grfs(info.status.outcome(), &plan, &mut grf);
             for i in 0..ROBOTS {
                 self.plans[i].write(Some(RobotPlan::from_nmpc(
                     i,

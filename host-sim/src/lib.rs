@@ -3,6 +3,7 @@
 //! `tandem-mission`'s), logs and plots.
 
 pub mod evaluate;
+pub mod firmware;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod noise;

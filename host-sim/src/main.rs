@@ -12,7 +12,7 @@ use tandem_mission::scenario::{DenseProducts, Scenario};
 use tandem_mission::solution::ResultFile;
 use tandem_sim::evaluate::EvalReport;
 use tandem_sim::record::read_log;
-use tandem_sim::run::write_outputs;
+use tandem_sim::run::{write_outputs, ControllerKind};
 use tandem_sim::solve::{closed_loop, result_file, solve_repeated, StartFrom};
 use tandem_sim::sweep::{self, default_noise, SweepConfig};
 
@@ -21,6 +21,13 @@ use tandem_sim::sweep::{self, default_noise, SweepConfig};
 enum SimdArg {
     Auto,
     Portable,
+}
+
+/// `run --controller`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ControllerArg {
+    InProcess,
+    Firmware,
 }
 
 impl From<SimdArg> for DenseProducts {
@@ -141,6 +148,21 @@ enum Command {
         /// arithmetic, so that runs on two architectures can be compared bit for bit.
         #[arg(long, value_enum)]
         simd: Option<SimdArg>,
+        /// Where the NMPC and its planner run: `in-process`, or `firmware` — on the Cortex-M7 firmware
+        /// under QEMU (`qemu-system-arm`, mps2-an500), in lockstep over its UART (README, Firmware).
+        #[arg(long, value_enum, default_value_t = ControllerArg::InProcess)]
+        controller: ControllerArg,
+        /// With `--controller firmware`: the firmware ELF (default: the README's build of `tandem-hil`).
+        #[arg(long, value_name = "ELF")]
+        firmware: Option<PathBuf>,
+        /// With `--controller firmware`: lose (`drop:P`) or corrupt (`corrupt:P`, one bit flipped) each
+        /// frame of the link, either way, with probability P (seeded from the scenario's seed).
+        #[arg(long, value_name = "FAULT")]
+        link_fault: Option<tandem_sim::firmware::LinkFault>,
+        /// With `--controller firmware`: write every frame of the link as the CAN-FD frames it would be on
+        /// a bus, in candump's log format, and beside it (`.messages.jsonl`) the messages they carry.
+        #[arg(long, value_name = "FILE")]
+        can_log: Option<PathBuf>,
     },
     /// Monte Carlo robustness of a scenario: true payload mass (model fixed), push magnitude and random
     /// obstacle layouts. Writes sweep.csv, sweep.json and success-rate plots.
@@ -305,7 +327,32 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             plan_delay_ms,
             estimate,
             simd,
+            controller,
+            firmware,
+            link_fault,
+            can_log,
         } => {
+            let controller = match controller {
+                ControllerArg::InProcess => {
+                    anyhow::ensure!(
+                        firmware.is_none() && link_fault.is_none() && can_log.is_none(),
+                        "--firmware, --link-fault and --can-log need --controller firmware"
+                    );
+                    ControllerKind::InProcess
+                }
+                ControllerArg::Firmware => {
+                    anyhow::ensure!(
+                        plant == "srb",
+                        "--controller firmware runs the NMPC on the firmware against the SRB plant; the \
+                         MuJoCo plant's whole-body controllers run in this process (drop --plant {plant})"
+                    );
+                    ControllerKind::Firmware {
+                        elf: tandem_sim::firmware::firmware_elf(firmware.as_deref())?,
+                        fault: link_fault,
+                        can_log,
+                    }
+                }
+            };
             let mut sc = Scenario::read(&scenario)?;
             if let Some(simd) = simd {
                 sc.controller.dense_products = simd.into();
@@ -330,7 +377,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
                         "--plan-delay-ms and --estimate need --plant mujoco (the SRB plant has no \
                          whole-body controllers, nor sensors to estimate from)"
                     );
-                    tandem_sim::run::run(&sc, &mut tick)?
+                    tandem_sim::run::run(&sc, &controller, &mut tick)?
                 }
                 #[cfg(feature = "mujoco")]
                 "mujoco" => {

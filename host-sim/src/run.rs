@@ -1,7 +1,9 @@
 //! The closed loop of `tandem-sim run`: the SRB plant at 1 kHz, the NMPC at 60 Hz warm-started from its last
 //! plan, the trot and footholds of the core's planner, the payload reconstructed from the robots; a record
-//! per tick and the summary of the run.
+//! per tick and the summary of the run. The NMPC runs in this process or, with
+//! [`ControllerKind::Firmware`], with its planner on the firmware under QEMU ([`crate::firmware`]).
 
+use crate::firmware::{Firmware, LinkFault, LinkSummary};
 use crate::noise::Rng;
 use crate::plant::{Grfs, Plant, PlantParams, Pushes, TickReport};
 use crate::record::{write_log, ObstacleInfo, PushWindow, RunHeader, StepRecord};
@@ -16,10 +18,12 @@ use tandem_core::control::planner::Planner;
 use tandem_core::control::reconstruct::payload_state;
 use tandem_core::math::vec3::V3;
 use tandem_core::model::barrier::h_body;
+use tandem_core::model::problem::HORIZON;
 use tandem_core::model::problem::{Problem, Trajectory};
 use tandem_core::model::srb::NX_SRB;
-use tandem_core::model::team::{lambda_offset, state_offset, BODIES, LEGS, NX, PAYLOAD, ROBOTS};
-use tandem_core::nmpc::{Nmpc, Start};
+use tandem_core::model::team::{grf_offset, lambda_offset, state_offset, BODIES, LEGS, NX, PAYLOAD, ROBOTS};
+use tandem_core::nmpc::{Nmpc, Outcome, Start};
+use tandem_core::wire::link::messages::{RobotMeasurement, Setup as LinkSetup, TeamState};
 use tandem_mission::scenario::{dist, pushes_at, Scenario, BODY_NAMES};
 use tandem_mission::setup::{Setup, TS};
 use tandem_mission::solution::SolveMs;
@@ -81,6 +85,107 @@ pub struct Summary {
     /// Why the run stopped before its duration (a robot fell, the plant failed); the log and plots cover
     /// the time up to there.
     pub aborted: Option<String>,
+    /// With the controller on the firmware: what went over its link.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkSummary>,
+}
+
+/// Where the NMPC and its planner run.
+#[derive(Clone, Debug, Default)]
+pub enum ControllerKind {
+    /// In this process (the default).
+    #[default]
+    InProcess,
+    /// On the firmware at `elf` under QEMU, over its link with `fault` simulated; its frames logged as
+    /// CAN-FD frames into `can_log`.
+    Firmware {
+        elf: PathBuf,
+        fault: Option<LinkFault>,
+        can_log: Option<PathBuf>,
+    },
+}
+
+/// One tick's plan and what its solve reported.
+struct Planned {
+    outcome: Outcome,
+    iterations: usize,
+    relaxed_rows: usize,
+    plan: Trajectory,
+}
+
+/// The running controller.
+enum Controller {
+    InProcess { solver: Box<Nmpc>, cold: bool },
+    Firmware(Box<Firmware>),
+}
+
+impl Controller {
+    fn start(kind: &ControllerKind, setup: &LinkSetup, seed: u64) -> Result<Controller> {
+        Ok(match kind {
+            ControllerKind::InProcess => Controller::InProcess {
+                solver: Box::new(Nmpc::new(setup.options)),
+                cold: true,
+            },
+            ControllerKind::Firmware { elf, fault, can_log } => Controller::Firmware(Box::new(
+                Firmware::start(elf, setup, *fault, seed, can_log.as_deref())?,
+            )),
+        })
+    }
+
+    /// The plan of tick `tick`: the host's `problem` solved here, or the firmware's own from `state`;
+    /// `None` when the link lost it.
+    fn plan(&mut self, problem: &Problem, state: &TeamState) -> Result<Option<Planned>> {
+        match self {
+            Controller::InProcess { solver, cold } => {
+                let info = solver.solve(problem, if *cold { Start::Cold } else { Start::Shifted });
+                *cold = info.status.outcome().failed();
+                Ok(Some(Planned {
+                    outcome: info.status.outcome(),
+                    iterations: info.iterations,
+                    relaxed_rows: info.relaxed_rows,
+                    plan: solver.trajectory(),
+                }))
+            }
+            Controller::Firmware(fw) => Ok(fw.plan(state)?.map(|p| Planned {
+                outcome: p.outcome,
+                iterations: usize::from(p.iterations),
+                relaxed_rows: usize::from(p.relaxed_rows),
+                plan: p.trajectory(),
+            })),
+        }
+    }
+
+    fn finish(self) -> Result<Option<LinkSummary>> {
+        match self {
+            Controller::InProcess { .. } => Ok(None),
+            Controller::Firmware(fw) => fw.finish().map(Some),
+        }
+    }
+}
+
+/// The link's team state of tick `tick`: the robots' measured states and feet, the payload's where the
+/// scenario measures it.
+fn team_state(
+    tick: u64,
+    planner: &Planner,
+    x_meas: &[f64; NX],
+    feet: &Option<[[Option<V3<f64>>; LEGS]; ROBOTS]>,
+    measure_payload: bool,
+) -> TeamState {
+    let srb = |b: usize| core::array::from_fn(|c| x_meas[state_offset(b) + c]);
+    TeamState {
+        tick,
+        t: tick as f64 * TS,
+        phase: planner.gait.cycle_fraction(0, tick),
+        robots: core::array::from_fn(|i| RobotMeasurement {
+            x: srb(i),
+            position_std: 0.0,
+            q: [0.0; 12],
+            qd: [0.0; 12],
+            feet: core::array::from_fn(|l| feet.and_then(|f| f[i][l]).map(Into::into)),
+        }),
+        payload: measure_payload.then(|| srb(PAYLOAD)),
+    }
 }
 
 /// One tick of the loop, as a plant carries it out.
@@ -146,8 +251,13 @@ pub struct RunOutput {
     pub summary: Summary,
 }
 
-/// Runs `scenario` on the SRB plant; `on_tick(done, total)` after every tick (a progress bar).
-pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<RunOutput> {
+/// Runs `scenario` on the SRB plant with the NMPC where `controller` says; `on_tick(done, total)` after
+/// every tick (a progress bar).
+pub fn run(
+    scenario: &Scenario,
+    controller: &ControllerKind,
+    on_tick: &mut dyn FnMut(u64, u64),
+) -> Result<RunOutput> {
     let setup = Setup::new(scenario)?;
     let truth = setup.truth()?;
     let mut plant = Plant::new(
@@ -161,13 +271,16 @@ pub fn run(scenario: &Scenario, on_tick: &mut dyn FnMut(u64, u64)) -> Result<Run
         setup.start_pose(&truth),
     )
     .context("setting up the plant")?;
-    run_on(&setup, &mut plant, on_tick)
+    run_on(&setup, &mut plant, controller, on_tick)
 }
 
-/// Runs the scenario of `setup` in closed loop on `plant`.
+/// Runs the scenario of `setup` in closed loop on `plant`. A tick whose plan the firmware's link lost
+/// follows the last plan at the stage of the moment, as `tandem-go2`'s robot loops follow a late plan;
+/// past that plan's horizon there is nothing left to follow and the run stops (a robot would damp).
 pub fn run_on(
     setup: &Setup,
     plant: &mut dyn TeamPlant,
+    controller: &ControllerKind,
     on_tick: &mut dyn FnMut(u64, u64),
 ) -> Result<RunOutput> {
     let scenario = setup.scenario;
@@ -175,14 +288,23 @@ pub fn run_on(
     let safety = setup.safety();
     let start_inside_margin = check_start(scenario, &plant.state())?;
     let mut planner = setup.planner();
-    let mut solver = Box::new(Nmpc::new(setup.options()));
+    let mut controller = Controller::start(
+        controller,
+        &LinkSetup {
+            planner: planner.clone(),
+            options: setup.options(),
+        },
+        scenario.seed,
+    )?;
     let mut rng = Rng::new(scenario.seed);
     let push = |t: f64| pushes_at(&scenario.pushes, t);
 
     let ticks = (scenario.duration_s / TS).round() as u64;
     let mut steps = Vec::with_capacity(ticks as usize);
     let mut grf_cmd = [[V3::zeros(); LEGS]; ROBOTS];
-    let mut cold = true;
+    // The last plan and its tick, for the ticks without one; how many such ticks in a row.
+    let mut last: Option<(u64, Trajectory)> = None;
+    let mut without = 0;
     let mut aborted = None;
     let wall = Instant::now();
     for tick in 0..ticks {
@@ -190,7 +312,8 @@ pub fn run_on(
         let x_meas = plant
             .estimate()
             .unwrap_or_else(|| measure(scenario, &setup.model.team, &x, &mut rng));
-        if let Some(feet) = plant.feet() {
+        let feet = plant.feet();
+        if let Some(feet) = feet {
             for i in 0..ROBOTS {
                 for (l, foot) in feet[i].iter().enumerate() {
                     if let Some(foot) = foot {
@@ -200,20 +323,40 @@ pub fn run_on(
             }
         }
         let problem = planner.problem(tick, &x_meas);
+        let state = team_state(tick, &planner, &x_meas, &feet, scenario.measure_payload);
         let t0 = Instant::now();
-        let info = solver.solve(&problem, if cold { Start::Cold } else { Start::Shifted });
+        let planned = controller.plan(&problem, &state)?;
         let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let plan = solver.trajectory();
-        // A failed solve leaves no plan to trust: hold the last GRFs and start the next solve afresh.
-        cold = hold_grfs(&info.status, &plan, &mut grf_cmd);
         let t = tick as f64 * TS;
+        let (plan, failed, status, iterations, relaxed_rows) = match planned {
+            Some(p) => {
+                // A failed solve leaves no plan to trust: hold the last GRFs (the next solve starts afresh).
+                let failed = hold_grfs(p.outcome, &p.plan, &mut grf_cmd);
+                without = 0;
+                last = Some((tick, p.plan.clone()));
+                (p.plan, failed, p.outcome.as_str(), p.iterations, p.relaxed_rows)
+            }
+            None => {
+                without += 1;
+                let Some((since, plan)) = last.as_ref().filter(|(since, _)| tick - since < HORIZON as u64)
+                else {
+                    aborted = Some(format!(
+                        "stopped at t = {t:.3} s: no plan from the firmware for {without} ticks, none left to \
+                         follow (the team would damp)"
+                    ));
+                    break;
+                };
+                grf_cmd = stage_grfs(plan, (tick - since) as usize);
+                (plan.clone(), true, "no_plan", 0, 0)
+            }
+        };
         let ctx = TickContext {
             tick,
             problem: &problem,
             plan: &plan,
             planner: &planner,
             grf: &grf_cmd,
-            failed: cold,
+            failed,
             measured: &x_meas,
         };
         let report = match plant.advance(TS, &ctx, &|s| push(s)) {
@@ -244,9 +387,9 @@ pub fn run_on(
                 .map(|o| core::array::from_fn(|b| h_body(&safety, &x, b, o.xy)))
                 .collect(),
             solve_ms,
-            iterations: info.iterations,
-            status: info.status.as_str().to_string(),
-            relaxed_rows: info.relaxed_rows,
+            iterations,
+            status: status.to_string(),
+            relaxed_rows,
             mount_error: report.mount_error,
             trunk_z: full_order.map(|f| f.trunk_z),
             tau_max: full_order.map(|f| f.tau_max),
@@ -259,6 +402,7 @@ pub fn run_on(
         }
     }
     let wall_s = wall.elapsed().as_secs_f64();
+    let link = controller.finish()?;
     let header = RunHeader {
         scenario: scenario.name.clone(),
         ts: TS,
@@ -303,11 +447,36 @@ pub fn run_on(
         summary.reached_goal = false;
         summary.aborted = aborted;
     }
+    summary.link = link.map(|mut l| {
+        l.ticks_without_plan = steps.iter().filter(|s| s.status == "no_plan").count() as u64;
+        l.longest_without_plan = longest_run(steps.iter().map(|s| s.status == "no_plan"));
+        l
+    });
     Ok(RunOutput {
         header,
         steps,
         summary,
     })
+}
+
+/// The GRFs of `plan` at stage `stage`.
+fn stage_grfs(plan: &Trajectory, stage: usize) -> Grfs {
+    core::array::from_fn(|i| {
+        core::array::from_fn(|l| {
+            let g = grf_offset(i, l);
+            V3::new(plan.u[stage][g], plan.u[stage][g + 1], plan.u[stage][g + 2])
+        })
+    })
+}
+
+/// The longest run of `true` in `flags`.
+fn longest_run(flags: impl Iterator<Item = bool>) -> u64 {
+    flags
+        .fold((0, 0), |(longest, run), f| {
+            let run = if f { run + 1 } else { 0 };
+            (longest.max(run), run)
+        })
+        .0
 }
 
 /// Refuses a start with a body inside an obstacle; names the bodies that start inside a margin.
@@ -452,6 +621,7 @@ fn summarize(
             .count(),
         realtime_factor: steps.len() as f64 * TS / wall_s.max(1e-9),
         aborted: None,
+        link: None,
     }
 }
 

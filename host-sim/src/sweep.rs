@@ -3,7 +3,7 @@
 //! of [`crate::run`]; a run succeeds when the team reaches the goal and no `h` ever goes negative.
 
 use crate::noise::Rng;
-use crate::run::run;
+use crate::run::{run, ControllerKind};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -154,7 +154,9 @@ impl SweepConfig {
     }
 
     fn outcome(&self, case: &Case) -> Outcome {
-        let result = self.scenario(case).and_then(|s| run(&s, &mut |_, _| {}));
+        let result = self
+            .scenario(case)
+            .and_then(|s| run(&s, &ControllerKind::InProcess, &mut |_, _| {}));
         match result {
             Ok(out) => {
                 let s = out.summary;

@@ -3,14 +3,14 @@
 
 use tandem_mission::scenario::{Scenario, SolveMode};
 use tandem_sim::record::StepRecord;
-use tandem_sim::run::{run, RunOutput, Summary};
+use tandem_sim::run::{run, ControllerKind, RunOutput, Summary};
 
 fn shipped(name: &str) -> Scenario {
     Scenario::read(&tandem_testkit::shipped_scenario(name)).unwrap()
 }
 
 fn simulate(s: &Scenario) -> RunOutput {
-    run(s, &mut |_, _| {}).unwrap()
+    run(s, &ControllerKind::InProcess, &mut |_, _| {}).unwrap()
 }
 
 fn report(s: &Summary) -> String {
@@ -268,7 +268,12 @@ fn bad_scenario_files_name_the_problem() {
 fn a_start_inside_an_obstacle_is_refused() {
     // Robot 1 stands at (0.5, 0): inside this obstacle of radius 0.1.
     let s = Scenario::parse(&format!("{MINIMAL}[[obstacles]]\nxy = [0.55, 0.0]\n")).unwrap();
-    let e = format!("{:#}", run(&s, &mut |_, _| {}).err().expect("refused"));
+    let e = format!(
+        "{:#}",
+        run(&s, &ControllerKind::InProcess, &mut |_, _| {})
+            .err()
+            .expect("refused")
+    );
     assert!(
         e.contains("robot1") && e.contains("obstacles[0]") && e.contains("inside the obstacle"),
         "{e}"

@@ -2,6 +2,10 @@
 //! `qemu-system-arm` (machine `mps2-an386`, Cortex-M4F, semihosting), and compare every number it prints
 //! with the same computation done here on the host.
 //!
+//! Then the whole controller on a Cortex-M7 (`mps2-an500`): exp1's first ticks against the host, and the
+//! hardware-in-the-loop runs of `tandem-sim run --controller firmware` (the `tandem-hil` firmware) against
+//! the in-process controller, on a clean link and on a faulty one.
+//!
 //! Needs the Rust target and QEMU; without them the test fails and says how to install them:
 //! `rustup target add thumbv7em-none-eabihf` and `apt-get install -y qemu-system-arm`.
 
@@ -13,6 +17,9 @@ use std::time::{Duration, Instant};
 
 use tandem_firmware::REPORT_VALUES;
 
+mod common;
+use common::{tandem_sim_exe, workspace_root};
+
 const TARGET: &str = "thumbv7em-none-eabihf";
 const QEMU: &str = "qemu-system-arm";
 const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
@@ -21,13 +28,6 @@ const REL_TOL: f64 = 1e-12;
 
 const INSTALL_HINT: &str = "install the firmware toolchain with `rustup target add thumbv7em-none-eabihf` \
                             and `apt-get install -y qemu-system-arm` (CI does both)";
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ lives inside the workspace")
-        .to_path_buf()
-}
 
 /// Fails unless the bare-metal target's standard library is installed for the active toolchain.
 fn require_target() {
@@ -365,7 +365,7 @@ fn elf_sections(elf: &Path) -> Vec<(String, u64)> {
 /// of known length) printed for the README's table.
 #[test]
 fn the_controller_on_a_cortex_m7_matches_the_host() {
-    use tandem_firmware::controller::{options, write_tick, Controller, NoMeter, TICKS};
+    use tandem_firmware::controller::{options, write_tick, Controller, NoMeter, PASSES, TICKS};
     require_target();
     require_qemu();
     let elf = build_firmware(&M7);
@@ -373,12 +373,16 @@ fn the_controller_on_a_cortex_m7_matches_the_host() {
 
     let mut host_text = String::new();
     tandem_firmware::write_report(&mut host_text).expect("host report");
-    let mut c = Controller::exp1().expect("exp1's controller");
-    let mut nmpc = Box::new(tandem_core::nmpc::Nmpc::new(options()));
+    let c = Controller::exp1().expect("exp1's controller");
     let mut wbc = Box::new([c.wbc().unwrap(), c.wbc().unwrap()]);
-    for tick in 0..TICKS {
-        let r = c.tick(&mut nmpc, &mut wbc, &mut NoMeter).expect("a host tick");
-        write_tick(&mut host_text, tick, &r).unwrap();
+    let mut nmpc = Box::new(tandem_core::nmpc::Nmpc::new(options(PASSES[0].1)));
+    for (pass, mode) in PASSES {
+        let mut c = Controller::exp1().expect("exp1's controller");
+        nmpc.options = options(mode);
+        for tick in 0..TICKS {
+            let r = c.tick(&mut nmpc, &mut wbc, &mut NoMeter).expect("a host tick");
+            write_tick(&mut host_text, pass, tick, &r).unwrap();
+        }
     }
     let host = parse_report(&host_text, "host report");
     let fw = parse_report(&stdout, "firmware output");
@@ -387,7 +391,7 @@ fn the_controller_on_a_cortex_m7_matches_the_host() {
     assert_eq!(cmp.bit_diff, 0, "not bit-identical: {}", cmp.worst);
     let statuses = |text: &str| -> Vec<String> {
         text.lines()
-            .filter(|l| l.starts_with("# tick "))
+            .filter(|l| PASSES.iter().any(|(p, _)| l.starts_with(&format!("# {p} tick "))))
             .map(str::to_string)
             .collect()
     };
@@ -419,25 +423,42 @@ fn the_controller_on_a_cortex_m7_matches_the_host() {
             })
             .collect()
     };
-    let solves = counts("solve");
-    let steps = counts("wbc_step");
-    assert_eq!(solves.len() as u64, TICKS);
-    assert_eq!(steps.len() as u64, 2 * TICKS);
     let median = |mut v: Vec<u64>| {
         v.sort_unstable();
         v[v.len() / 2]
     };
-    let iterations: Vec<u64> = host
-        .iter()
-        .filter(|(l, _)| l.ends_with(".iterations"))
-        .map(|(_, v)| *v as u64)
-        .collect();
-    let warm: Vec<u64> = solves[1..].iter().map(|s| s.1).collect();
-    let per_iteration: Vec<u64> = solves[1..]
-        .iter()
-        .zip(&iterations[1..])
-        .map(|(s, it)| s.1 / (*it).max(1))
-        .collect();
+    // Per pass: the solves' instructions, the tick 0 (cold) one apart, and per iteration.
+    let mut figures = Vec::new();
+    for (pass, _) in PASSES {
+        let solves = counts(&format!("{pass} solve"));
+        let steps = counts(&format!("{pass} wbc_step"));
+        assert_eq!(solves.len() as u64, TICKS, "{pass}");
+        assert_eq!(steps.len() as u64, 2 * TICKS, "{pass}");
+        let iterations: Vec<u64> = host
+            .iter()
+            .filter(|(l, _)| l.starts_with(&format!("{pass}.")) && l.ends_with(".iterations"))
+            .map(|(_, v)| *v as u64)
+            .collect();
+        let warm: Vec<u64> = solves[1..].iter().map(|s| s.1).collect();
+        let per_iteration: Vec<u64> = solves[1..]
+            .iter()
+            .zip(&iterations[1..])
+            .map(|(s, it)| s.1 / (*it).max(1))
+            .collect();
+        figures.push(format!(
+            "{pass}: cold solve {} ({} iterations), warm solve median {} max {} ({}–{} iterations), per \
+             iteration median {}, WBC step median {} max {}",
+            solves[0].1,
+            iterations[0],
+            median(warm.clone()),
+            warm.iter().max().unwrap(),
+            iterations[1..].iter().min().unwrap(),
+            iterations[1..].iter().max().unwrap(),
+            median(per_iteration),
+            median(steps.iter().map(|s| s.1).collect()),
+            steps.iter().map(|s| s.1).max().unwrap(),
+        ));
+    }
 
     let sections = elf_sections(&elf);
     let size = |name: &str| {
@@ -456,16 +477,9 @@ fn the_controller_on_a_cortex_m7_matches_the_host() {
         .expect("a stack line");
     eprintln!(
         "cortex-m7 controller: flash {flash} B, static RAM {statics} B, stack high water {stack} B \
-         (RAM {} B); instructions: cold solve {} ({} iterations), warm solve median {} max {}, per \
-         iteration median {}, WBC step median {} max {}",
+         (RAM {} B); instructions: {}",
         statics + stack,
-        solves[0].1,
-        iterations[0],
-        median(warm.clone()),
-        warm.iter().max().unwrap(),
-        median(per_iteration),
-        median(steps.iter().map(|s| s.1).collect()),
-        steps.iter().map(|s| s.1).max().unwrap(),
+        figures.join("; ")
     );
     assert!(flash <= 512 * 1024, "flash {flash} B > 512 KiB");
     assert!(
@@ -492,10 +506,256 @@ fn the_firmware_runs_exp1_as_its_scenario_file_says() {
     assert_eq!(file.line, firmware.line);
     assert_eq!(file.obstacles, firmware.obstacles);
     assert_eq!(scenario.gait.swing_height_m, exp1::SWING_HEIGHT);
-    let (o, f) = (setup.options(), controller::options());
+    let (o, f) = (
+        setup.options(),
+        controller::options(tandem_core::nmpc::Mode::Converged),
+    );
     assert_eq!(
         (o.max_iter, o.mode, o.tol, o.relax_penalty, o.relax_report),
         (f.max_iter, f.mode, f.tol, f.relax_penalty, f.relax_report)
     );
     assert_eq!(controller::TS, tandem_mission::setup::TS);
+}
+
+/// `tandem-sim run SCENARIO --simd portable ARGS` into `out`; its summary.json and its steps without
+/// their wall-clock times.
+fn sim_run(scenario: &str, out: &Path, args: &[&str]) -> (serde_json::Value, Vec<serde_json::Value>) {
+    let path = tandem_testkit::shipped_scenario(scenario);
+    let status = Command::new(tandem_sim_exe())
+        .arg("run")
+        .arg(&path)
+        .args(["--simd", "portable", "--no-plots", "--quiet", "--out"])
+        .arg(out)
+        .args(args)
+        .current_dir(workspace_root())
+        .stdin(Stdio::null())
+        .status()
+        .expect("run tandem-sim");
+    assert!(status.success(), "tandem-sim run {scenario} {args:?}: {status}");
+    let read = |name: &str| std::fs::read_to_string(out.join(name)).expect(name);
+    let summary: serde_json::Value = serde_json::from_str(&read("summary.json")).expect("summary.json");
+    let steps = read("steps.jsonl")
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).expect("a step");
+            v.as_object_mut().expect("a step object").remove("solve_ms");
+            v
+        })
+        .collect();
+    (summary, steps)
+}
+
+/// The summary without its wall-clock keys (and the link's record, which only a firmware run has).
+fn deterministic(mut summary: serde_json::Value) -> serde_json::Value {
+    let o = summary.as_object_mut().expect("a summary object");
+    for key in ["solve_ms", "realtime_factor", "link"] {
+        o.remove(key);
+    }
+    summary
+}
+
+/// The HIL firmware's ELF, built with the Cortex-M7 controller firmware.
+fn hil_elf() -> PathBuf {
+    let fw = build_firmware(&M7);
+    let elf = fw.with_file_name("tandem-hil");
+    assert!(elf.is_file(), "no HIL firmware at {}", elf.display());
+    elf
+}
+
+/// exp1 and exp3 (its pushes included) run through the firmware as they run in this process: the same
+/// summary in every key but the wall-clock ones and the same log tick by tick, bit for bit — the same
+/// code on both sides, the portable dense products, IEEE `f64`, no FMA contraction, the same `libm`.
+#[test]
+fn exp1_and_exp3_through_the_firmware_equal_the_in_process_controller() {
+    require_target();
+    require_qemu();
+    let elf = hil_elf();
+    let dir = tempfile::tempdir().unwrap();
+    let elf_arg = elf.to_str().expect("a UTF-8 path");
+    let runs: Vec<_> = ["exp1", "exp3"]
+        .map(|sc| {
+            let (dir, elf) = (dir.path().to_path_buf(), elf_arg.to_string());
+            std::thread::spawn(move || {
+                let fw = sim_run(
+                    sc,
+                    &dir.join(format!("{sc}-fw")),
+                    &["--controller", "firmware", "--firmware", &elf],
+                );
+                let host = sim_run(sc, &dir.join(format!("{sc}-host")), &[]);
+                (sc, fw, host)
+            })
+        })
+        .into_iter()
+        .map(|h| h.join().expect("a run"))
+        .collect();
+    for (sc, (fw, fw_steps), (host, host_steps)) in runs {
+        let link = &fw["link"];
+        // steps.jsonl: a header line, then one line per tick.
+        let ticks = fw_steps.iter().filter(|s| s.get("t").is_some()).count() as u64;
+        assert_eq!(link["states_sent"], ticks, "{sc}: {link}");
+        assert_eq!(link["plans_received"], ticks, "{sc}: {link}");
+        assert_eq!(link["ticks_without_plan"], 0, "{sc}: {link}");
+        assert_eq!(link["rejected_by_firmware"], 0, "{sc}: {link}");
+        assert!(host.get("link").is_none(), "{sc}: the in-process run has no link");
+        assert_eq!(fw["reached_goal"], true, "{sc}: {fw}");
+        assert_eq!(deterministic(fw), deterministic(host), "{sc}");
+        assert_eq!(fw_steps.len(), host_steps.len(), "{sc}");
+        for (k, (a, b)) in fw_steps.iter().zip(&host_steps).enumerate() {
+            assert_eq!(a, b, "{sc}: step {k} differs");
+        }
+    }
+}
+
+/// Frames lost or corrupted on the link, either way, are detected and counted — each corrupted frame by
+/// the end that received it (the firmware's CRC and COBS checks, the host's) — and a tick without a plan
+/// follows the last plan; a link that loses most frames ends the run (damping), it does not hang.
+#[test]
+fn link_faults_are_detected_counted_and_ridden_out() {
+    require_target();
+    require_qemu();
+    let elf = hil_elf();
+    let dir = tempfile::tempdir().unwrap();
+    let fw = |fault: &str, duration: &str| {
+        sim_run(
+            "exp1",
+            &dir.path().join(fault),
+            &[
+                "--controller",
+                "firmware",
+                "--firmware",
+                elf.to_str().unwrap(),
+                "--link-fault",
+                fault,
+                "--duration",
+                duration,
+            ],
+        )
+        .0
+    };
+    let n = |v: &serde_json::Value| v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"));
+
+    let s = fw("corrupt:0.1", "3");
+    let l = &s["link"];
+    assert!(s["aborted"].is_null(), "{s}");
+    let (to, from) = (n(&l["corrupted_to_firmware"]), n(&l["corrupted_from_firmware"]));
+    assert!(to > 0 && from > 0, "{l}");
+    // One bit flipped gives one refused frame, two where it made a zero (a COBS delimiter) inside it.
+    assert!(
+        n(&l["rejected_by_firmware"]) >= to && n(&l["rejected_by_firmware"]) <= 2 * to,
+        "{l}"
+    );
+    let by_host: u64 = l["rejected_by_host"].as_object().unwrap().values().map(n).sum();
+    assert!(by_host >= from && by_host <= 2 * from, "{l}");
+    assert_eq!(n(&l["ticks_without_plan"]), to + from, "{l}");
+    assert_eq!(n(&l["plans_received"]) + to + from, n(&l["states_sent"]), "{l}");
+    assert_eq!(n(&s["status_counts"]["no_plan"]), to + from, "{s}");
+
+    let s = fw("drop:0.1", "3");
+    let l = &s["link"];
+    assert!(s["aborted"].is_null(), "{s}");
+    let lost = n(&l["dropped_to_firmware"]) + n(&l["dropped_from_firmware"]);
+    assert!(lost > 0, "{l}");
+    assert_eq!(n(&l["rejected_by_firmware"]), 0, "{l}");
+    assert_eq!(n(&l["ticks_without_plan"]), lost, "{l}");
+    assert!(n(&l["longest_without_plan"]) >= 1, "{l}");
+
+    // Past the held plan's horizon (8 ticks without a plan) the run stops.
+    let s = fw("drop:0.8", "25");
+    let why = s["aborted"]
+        .as_str()
+        .unwrap_or_else(|| panic!("not stopped: {s}"));
+    assert!(why.contains("no plan from the firmware for 8 ticks"), "{why}");
+    assert_eq!(s["reached_goal"], false);
+}
+
+/// `--can-log` writes every frame of a HIL run as CAN-FD frames in candump's format; `tools/tandem_can.py
+/// decode` — python-can's log readers and a decoder written from the link's specification, not from the
+/// Rust one — reads back every message, field for field, as the Rust side recorded it, from the candump
+/// log and from its conversions to ASC and BLF (python-can's `logconvert`); its encoder sends them onto a
+/// bus (python-can's virtual one) and its monitor reassembles them unchanged.
+#[test]
+fn the_can_log_of_a_hil_run_decodes_in_python_as_recorded() {
+    require_target();
+    require_qemu();
+    let python = common::venv_python();
+    let elf = hil_elf();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("link.log");
+    let log_arg = log.to_str().expect("a UTF-8 path");
+    sim_run(
+        "exp1",
+        &dir.path().join("run"),
+        &[
+            "--controller",
+            "firmware",
+            "--firmware",
+            elf.to_str().unwrap(),
+            "--duration",
+            "1",
+            "--can-log",
+            log_arg,
+        ],
+    );
+    let lines = |p: &Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(p)
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("a JSON line"))
+            .collect()
+    };
+    let recorded = lines(&log.with_extension("messages.jsonl"));
+    // The hello each way, the setup, then 60 states and their plans.
+    let kinds = |k: &str| recorded.iter().filter(|m| m["kind"] == k).count();
+    assert_eq!(
+        (kinds("hello"), kinds("setup"), kinds("state"), kinds("plan")),
+        (2, 1, 60, 60)
+    );
+    let python_run = |args: &[&str]| {
+        let out = Command::new(&python)
+            .args(args)
+            .current_dir(workspace_root())
+            .output()
+            .expect("run the venv's python");
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let mut logs = vec![log.clone()];
+    for ext in ["asc", "blf"] {
+        let converted = log.with_extension(ext);
+        python_run(&["-m", "can.logconvert", log_arg, converted.to_str().unwrap()]);
+        logs.push(converted);
+    }
+    for l in logs {
+        let decoded = l.with_extension(format!(
+            "{}.decoded.jsonl",
+            l.extension().unwrap().to_str().unwrap()
+        ));
+        python_run(&[
+            "tools/tandem_can.py",
+            "decode",
+            l.to_str().unwrap(),
+            "--json",
+            decoded.to_str().unwrap(),
+        ]);
+        let decoded = lines(&decoded);
+        assert_eq!(decoded.len(), recorded.len(), "{}", l.display());
+        for (k, (a, b)) in decoded.iter().zip(&recorded).enumerate() {
+            assert_eq!(a, b, "{}: message {k}", l.display());
+        }
+    }
+    // The tool's encoder and bus side: the recorded messages sent onto python-can's virtual bus and
+    // monitored back.
+    let back = dir.path().join("loopback.jsonl");
+    let record = log.with_extension("messages.jsonl");
+    python_run(&[
+        "tools/tandem_can.py",
+        "loopback",
+        record.to_str().unwrap(),
+        "--json",
+        back.to_str().unwrap(),
+    ]);
+    assert_eq!(lines(&back), recorded);
 }

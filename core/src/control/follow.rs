@@ -18,7 +18,7 @@ use crate::control::planner::Planner;
 use crate::math::vec3::V3;
 use crate::model::problem::{Problem, Trajectory};
 use crate::model::team::{grf_offset, lambda_offset, state_offset, LEGS, NX, ROBOTS};
-use crate::nmpc::Status;
+use crate::nmpc::Outcome;
 use crate::wbc::WbcTargets;
 
 /// Where a foot in the air lands (the ground point of its foothold, world) and when (host time, s).
@@ -125,11 +125,11 @@ impl RobotPlan {
     }
 }
 
-/// The GRFs to apply after a solve of status `status`: the plan's first into `held` when the solve gave a
-/// plan; a failed one (numerical failure, invalid input) leaves no plan to trust, `held` keeps the last good
-/// GRFs, and the result says so (the next solve should start cold).
-pub fn hold_grfs(status: &Status, plan: &Trajectory, held: &mut [[V3<f64>; LEGS]; ROBOTS]) -> bool {
-    let failed = matches!(status, Status::NumericalFailure | Status::InvalidInput(_));
+/// The GRFs to apply after a solve of outcome `outcome`: the plan's first into `held` when the solve gave
+/// a plan; a failed one ([`Outcome::failed`]) leaves no plan to trust, `held` keeps the last good GRFs, and
+/// the result says so (the next solve should start cold).
+pub fn hold_grfs(outcome: Outcome, plan: &Trajectory, held: &mut [[V3<f64>; LEGS]; ROBOTS]) -> bool {
+    let failed = outcome.failed();
     if !failed {
         for (i, robot) in held.iter_mut().enumerate() {
             for (l, f) in robot.iter_mut().enumerate() {

@@ -12,7 +12,7 @@ use crate::model::team::{LEGS, ROBOTS};
 const PAIR: [u64; LEGS] = [0, 1, 1, 0];
 
 /// A trot schedule in ticks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Trot {
     /// Ticks each diagonal pair stays in stance (half the gait period); zero means standing throughout.
     pub half_period: u64,
@@ -57,6 +57,17 @@ impl Trot {
             return None;
         }
         Some((tick - self.stand).saturating_add(self.offset[robot]) / self.half_period)
+    }
+
+    /// How far `robot` is into its gait period (two half periods) during tick `tick`, in [0, 1); 0 while
+    /// standing. The link's team state carries it ([`crate::wire::link::messages::TeamState::phase`]).
+    pub fn cycle_fraction(&self, robot: usize, tick: u64) -> f64 {
+        if tick < self.stand || self.half_period == 0 {
+            return 0.0;
+        }
+        let period = self.half_period.saturating_mul(2);
+        let into = (tick - self.stand).saturating_add(self.offset[robot]) % period;
+        into as f64 / period as f64
     }
 
     /// The first tick of phase `phase` of `robot` (the stand's end for a phase the offset cuts into).
@@ -130,7 +141,7 @@ impl Trot {
 
 /// Where a foot should land: under its hip at mid-stance, corrected by the velocity error (Raibert's
 /// heuristic, as in the MIT Cheetah's convex MPC, whose half-stance lead is of the measured velocity).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Footholds {
     /// Nominal foot positions relative to the robot's CoM in its yaw frame (x forward, y left), per leg (m).
     pub nominal: [[f64; 2]; LEGS],

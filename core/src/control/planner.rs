@@ -14,7 +14,7 @@ use crate::model::team::{state_offset, Stance, TeamParams, BODIES, LEGS, NX, PAY
 use crate::robot::{DerivedSrb, RobotDescription};
 
 /// The task: carry the payload's CoM from `start` to `goal` in a straight line.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Line {
     /// Payload CoM in the plane at the start and at the goal (m).
     pub start: [f64; 2],
@@ -88,7 +88,7 @@ pub fn team_pose(
 }
 
 /// Builds the NMPC problem tick by tick; keeps the footholds and the reference's progress between ticks.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Planner {
     pub model: ModelParams,
     pub gait: Trot,
@@ -294,12 +294,13 @@ impl Planner {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::model::coupling::phi;
     use crate::model::team::Integrator;
 
-    fn planner() -> Planner {
+    /// A Go2 team's planner on a 5 m diagonal line (the link's tests send it too).
+    pub(crate) fn planner() -> Planner {
         let desc = RobotDescription::go2();
         let srb = desc.srb().unwrap();
         let team = TeamParams {

@@ -21,7 +21,7 @@ use super::flops;
 use core::sync::atomic::{AtomicU8, Ordering};
 
 /// Which implementation of the products runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Simd {
     /// Plain Rust on every target, the Cortex-M firmware's arithmetic.
     Portable,

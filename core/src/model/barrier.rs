@@ -9,7 +9,7 @@ pub use crate::model::team::BODIES;
 use crate::model::team::{state_offset, NX};
 
 /// Safety margin and class-K gains of the barriers.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CbfParams {
     pub d_thr: f64,
     pub alpha1: f64,

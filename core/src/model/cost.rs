@@ -8,7 +8,7 @@ use crate::model::srb::NX_SRB;
 use crate::model::team::{lambda_offset, NLAMBDA, NU, NU_ROBOT, NX, ROBOTS};
 
 /// Diagonal weights.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Weights {
     /// State weight of one SRB (applied to all three): `Q_b`.
     pub q: [f64; NX_SRB],

@@ -16,7 +16,7 @@ pub const NPHI_ROBOT: usize = 5;
 pub const NPHI: usize = ROBOTS * NPHI_ROBOT;
 
 /// Baumgarte stabilization gains (default zero, as in the paper).
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Baumgarte {
     pub kp: f64,
     pub kd: f64,

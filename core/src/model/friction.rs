@@ -5,7 +5,7 @@
 use crate::math::vec3::V3;
 
 /// Friction coefficient and the largest normal force of one foot.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrictionParams {
     pub mu: f64,
     pub fz_max: f64,

@@ -13,7 +13,7 @@ pub const HORIZON: usize = 8;
 pub const MAX_OBSTACLES: usize = 16;
 
 /// The model block of an instance.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ModelParams {
     pub team: TeamParams,
     pub friction: FrictionParams,

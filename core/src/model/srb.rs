@@ -10,7 +10,7 @@ pub const NX_SRB: usize = 12;
 
 /// Mass and body-frame inertia about the CoM, with the inverse kept beside it so the hot path never
 /// inverts.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SrbParams {
     pub mass: f64,
     pub inertia_body: M3<f64>,

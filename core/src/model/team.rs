@@ -54,7 +54,7 @@ pub struct Stance {
 }
 
 /// Integration scheme of the discrete dynamics.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum Integrator {
     /// Forward Euler, the reference formulation.
     #[default]
@@ -64,7 +64,7 @@ pub enum Integrator {
 }
 
 /// Everything the team model needs to know about the bodies.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TeamParams {
     pub robot: SrbParams,
     /// Mount point in the robot's body frame, relative to its CoM (m).

@@ -17,4 +17,6 @@ pub mod solver;
 pub mod stage;
 mod start;
 
-pub use solver::{IterationLog, Mode, Nmpc, Options, Relaxation, SolveInfo, Start, Status, WORKSPACE_BYTES};
+pub use solver::{
+    IterationLog, Mode, Nmpc, Options, Outcome, Relaxation, SolveInfo, Start, Status, WORKSPACE_BYTES,
+};

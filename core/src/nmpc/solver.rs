@@ -47,14 +47,51 @@ pub enum Status {
 impl Status {
     /// The result-file spelling.
     pub fn as_str(&self) -> &'static str {
+        self.outcome().as_str()
+    }
+
+    /// The status without its details.
+    pub fn outcome(&self) -> Outcome {
         match self {
-            Status::Converged => "converged",
-            Status::Relaxed => "relaxed",
-            Status::MaxIterations => "max_iterations",
-            Status::TimeBudget => "time_budget",
-            Status::NumericalFailure => "numerical_failure",
-            Status::InvalidInput(_) => "invalid_input",
+            Status::Converged => Outcome::Converged,
+            Status::Relaxed => Outcome::Relaxed,
+            Status::MaxIterations => Outcome::MaxIterations,
+            Status::TimeBudget => Outcome::TimeBudget,
+            Status::NumericalFailure => Outcome::NumericalFailure,
+            Status::InvalidInput(_) => Outcome::InvalidInput,
         }
+    }
+}
+
+/// A [`Status`] without the refused field's name: what the link carries (the name is a `&'static str`
+/// of the sender's) and what a host decides on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Outcome {
+    Converged,
+    Relaxed,
+    MaxIterations,
+    TimeBudget,
+    NumericalFailure,
+    InvalidInput,
+}
+
+impl Outcome {
+    /// The result-file spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Converged => "converged",
+            Outcome::Relaxed => "relaxed",
+            Outcome::MaxIterations => "max_iterations",
+            Outcome::TimeBudget => "time_budget",
+            Outcome::NumericalFailure => "numerical_failure",
+            Outcome::InvalidInput => "invalid_input",
+        }
+    }
+
+    /// Whether the solve left no plan to trust (a numerical failure, a refused problem): its forces are
+    /// not to be applied and the next solve starts cold.
+    pub fn failed(self) -> bool {
+        matches!(self, Outcome::NumericalFailure | Outcome::InvalidInput)
     }
 }
 
@@ -70,7 +107,7 @@ pub enum Start {
 }
 
 /// How a closed-loop solve (from [`Start::Shifted`]) is run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Mode {
     /// Iterate to the tolerance or the cap, every solve (the paper's setting).
     #[default]
@@ -84,7 +121,7 @@ pub enum Mode {
 }
 
 /// Solver options.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Options {
     /// Iteration cap (the paper caps IPOPT at 10).
     pub max_iter: usize,

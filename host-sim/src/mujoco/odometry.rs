@@ -24,7 +24,7 @@ use tandem_mission::setup::Setup;
 use super::estimation::measurement;
 use super::plant::{scene, MujocoPlant};
 use super::sim::TeamSim;
-use crate::run::{run_on, RunOutput};
+use crate::run::{run_on, ControllerKind, RunOutput};
 
 /// MuJoCo steps per sensor sample (1 kHz / 500 Hz, as the bridge publishes).
 pub const STEPS_PER_SAMPLE: u64 = 2;
@@ -246,7 +246,7 @@ pub fn run(scenario: &Scenario, variants: &[EstimatorParams]) -> Result<Trace> {
             }
         }));
     }
-    let out = run_on(&setup, &mut plant, &mut |_, _| {})?;
+    let out = run_on(&setup, &mut plant, &ControllerKind::InProcess, &mut |_, _| {})?;
     if let Some(e) = error.borrow_mut().take() {
         return Err(e);
     }

@@ -9,7 +9,7 @@ use super::estimation::Estimation;
 use super::sim::TeamSim;
 use super::SceneParams;
 use crate::plant::{Pushes, TickReport};
-use crate::run::{run_on, FullOrder, RunOutput, TeamPlant, TickContext};
+use crate::run::{run_on, ControllerKind, FullOrder, RunOutput, TeamPlant, TickContext};
 use anyhow::Result;
 use tandem_core::control::follow::{PlanFollower, RobotPlan};
 use tandem_core::dynamics::{NQ, NV};
@@ -319,5 +319,5 @@ pub fn run_mujoco(
     if options.estimate {
         plant.estimate_with(Estimation::new(&setup.desc, scene.gravity, setup.model.team)?)?;
     }
-    run_on(&setup, &mut plant, on_tick)
+    run_on(&setup, &mut plant, &ControllerKind::InProcess, on_tick)
 }

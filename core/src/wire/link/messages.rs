@@ -2,18 +2,21 @@
 //! compact, allocation-free format: integers as varints, `f64` as 8 little-endian bytes, `Option` and
 //! `bool` as one tag byte that the decoder checks).
 //!
-//! A tick on the link: the host sends the team's measured [`TeamState`]; the controller answers with each
-//! robot's [`Commands`] and, at the NMPC's ticks, its [`Plan`]. [`Hello`] opens the link both ways and
-//! [`FaultReport`] reports a robot's fault either way.
+//! [`Hello`] opens the link both ways; the host's [`Setup`] then gives the controller its planner and
+//! solver options (the scenario, which a board has no file to read from). A tick on the link: the host
+//! sends the team's measured [`TeamState`]; the controller answers with its [`Plan`] at the NMPC's ticks
+//! and each robot's [`Commands`] at the WBC's. [`FaultReport`] reports a robot's fault either way.
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::{seal, Frame, Kind, LinkError, HEADER, MAX_BODY, TRAILER, VERSION};
+use crate::control::planner::Planner;
 use crate::control::safety::Fault;
-use crate::model::problem::HORIZON;
+use crate::model::problem::{Trajectory, HORIZON};
 use crate::model::srb::NX_SRB;
-use crate::model::team::{BODIES, LEGS, ROBOTS};
+use crate::model::team::{state_offset, BODIES, LEGS, NU, NU_ROBOT, NX, ROBOTS};
+use crate::nmpc::{Options, Outcome, SolveInfo};
 use crate::robot::NUM_JOINTS;
 use crate::wbc::JointCommand;
 
@@ -80,6 +83,14 @@ pub struct RobotMeasurement {
     pub feet: [Option<[f64; 3]>; LEGS],
 }
 
+/// Host to controller, once after the hello: the planner as the scenario sets it up (at its first tick)
+/// and the NMPC's options.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Setup {
+    pub planner: Planner,
+    pub options: Options,
+}
+
 /// Host to controller, every control tick: both robots' measurements.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TeamState {
@@ -89,21 +100,64 @@ pub struct TeamState {
     /// The gait's phase in [0, 1).
     pub phase: f64,
     pub robots: [RobotMeasurement; ROBOTS],
+    /// The payload's SRB state where the host measures it; `None`: the controller reconstructs it from
+    /// the robots' ([`crate::control::reconstruct::payload_state`]).
+    pub payload: Option<[f64; NX_SRB]>,
 }
 
-/// Controller to host, at each NMPC tick: the plan's first forces and its states.
+/// Controller to host, at each NMPC tick: the solve's verdict and the whole plan (every stage's states
+/// and inputs, so that a host can follow it at the stage of the moment when a later plan is late).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Plan {
+    /// The tick of the measurement the plan starts from.
     pub tick: u64,
-    /// Whether the solve failed (its GRFs are then the last good ones), and its iterations.
-    pub failed: bool,
-    pub iterations: u8,
-    /// Stage 0's GRFs per robot and foot (N, world).
-    pub grf: [[[f64; 3]; LEGS]; ROBOTS],
-    /// Stage 0's interaction wrench at each robot's mount: force then torque (world).
-    pub mount_wrench: [[f64; 6]; ROBOTS],
+    pub outcome: Outcome,
+    pub iterations: u16,
+    pub relaxed_rows: u16,
+    pub cost: f64,
     /// The planned states of every body at stages 0 to N.
     pub x: [[[f64; NX_SRB]; BODIES]; HORIZON + 1],
+    /// Each robot's inputs at stages 0 to N − 1: its four feet's GRFs (N, world) and its interaction
+    /// wrench `(fx, fy, fz, τx, τy)` ([`crate::model::team::grf_offset`], `lambda_offset`).
+    pub u: [[[f64; NU_ROBOT]; ROBOTS]; HORIZON],
+}
+
+impl Plan {
+    /// The plan of a solve (counts beyond the fields' range saturate).
+    pub fn new(tick: u64, info: &SolveInfo, plan: &Trajectory) -> Plan {
+        Plan {
+            tick,
+            outcome: info.status.outcome(),
+            iterations: u16::try_from(info.iterations).unwrap_or(u16::MAX),
+            relaxed_rows: u16::try_from(info.relaxed_rows).unwrap_or(u16::MAX),
+            cost: info.cost,
+            x: core::array::from_fn(|k| {
+                core::array::from_fn(|b| core::array::from_fn(|c| plan.x[k][state_offset(b) + c]))
+            }),
+            u: core::array::from_fn(|k| {
+                core::array::from_fn(|i| core::array::from_fn(|c| plan.u[k][NU_ROBOT * i + c]))
+            }),
+        }
+    }
+
+    /// The plan as the solver's trajectory.
+    pub fn trajectory(&self) -> Trajectory {
+        let mut t = Trajectory {
+            x: [[0.0; NX]; HORIZON + 1],
+            u: [[0.0; NU]; HORIZON],
+        };
+        for (k, bodies) in self.x.iter().enumerate() {
+            for (b, x) in bodies.iter().enumerate() {
+                t.x[k][state_offset(b)..state_offset(b) + NX_SRB].copy_from_slice(x);
+            }
+        }
+        for (k, robots) in self.u.iter().enumerate() {
+            for (i, u) in robots.iter().enumerate() {
+                t.u[k][NU_ROBOT * i..NU_ROBOT * (i + 1)].copy_from_slice(u);
+            }
+        }
+        t
+    }
 }
 
 /// Controller to host, every control tick: one robot's joint commands by motor index.
@@ -124,6 +178,9 @@ pub struct FaultReport {
 
 impl Message for Hello {
     const KIND: Kind = Kind::Hello;
+}
+impl Message for Setup {
+    const KIND: Kind = Kind::Setup;
 }
 impl Message for TeamState {
     const KIND: Kind = Kind::State;

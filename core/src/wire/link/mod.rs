@@ -24,7 +24,7 @@ pub const HEADER: usize = 6;
 /// Bytes after the body: the CRC.
 pub const TRAILER: usize = 4;
 /// The largest envelope (bytes): the buffers of every receiver are this size.
-pub const MAX_FRAME: usize = 4096;
+pub const MAX_FRAME: usize = 8192;
 /// The largest body an envelope carries.
 pub const MAX_BODY: usize = MAX_FRAME - HEADER - TRAILER;
 
@@ -43,6 +43,8 @@ pub enum Kind {
     Commands = 4,
     /// Controller to host: the NMPC's plan.
     Plan = 5,
+    /// Host to controller: the planner and solver options, once after the hello.
+    Setup = 6,
 }
 
 impl Kind {
@@ -54,6 +56,7 @@ impl Kind {
             3 => Kind::State,
             4 => Kind::Commands,
             5 => Kind::Plan,
+            6 => Kind::Setup,
             other => return Err(LinkError::Kind(other)),
         })
     }

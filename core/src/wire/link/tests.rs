@@ -15,7 +15,7 @@ fn body(n: usize, salt: u8) -> heapless::Vec<u8, MAX_BODY> {
     (0..n).map(|i| (i as u8).wrapping_mul(31) ^ salt).collect()
 }
 
-fn frames(env: &[u8]) -> heapless::Vec<CanFrame, 64> {
+fn frames(env: &[u8]) -> heapless::Vec<CanFrame, { MAX_FRAME / DATA }> {
     segments(env).unwrap().collect()
 }
 
@@ -160,7 +160,10 @@ fn can_segments_use_the_identifier_scheme_and_the_lengths_can_fd_has() {
 }
 
 /// Feeds the frames `f` in order; every push's result: the sequence number of a completed message, or why not.
-fn feed(rx: &mut Reassembler, f: &[CanFrame]) -> heapless::Vec<Result<Option<u16>, LinkError>, 64> {
+fn feed(
+    rx: &mut Reassembler,
+    f: &[CanFrame],
+) -> heapless::Vec<Result<Option<u16>, LinkError>, { MAX_FRAME / DATA }> {
     f.iter()
         .map(|fr| rx.push(fr.id, fr.bytes()).map(|m| m.map(|m| m.seq)))
         .collect()
@@ -278,8 +281,9 @@ proptest! {
 mod messages {
     use super::super::messages::*;
     use super::*;
+    use crate::control::planner::tests::planner;
     use crate::control::safety::Fault;
-    use crate::model::team::ROBOTS;
+    use crate::nmpc::{Options, Outcome};
     use crate::wbc::JointCommand;
 
     fn state(seed: f64) -> TeamState {
@@ -295,18 +299,22 @@ mod messages {
             t: 2057.75,
             phase: 0.375,
             robots: [robot(1.0), robot(2.0)],
+            payload: Some(core::array::from_fn(|i| seed - i as f64)),
         }
     }
 
     fn plan() -> Plan {
         Plan {
             tick: 77,
-            failed: false,
+            outcome: Outcome::MaxIterations,
             iterations: 6,
-            grf: core::array::from_fn(|r| core::array::from_fn(|l| [r as f64, l as f64, 37.5])),
-            mount_wrench: [[1.0, -2.0, 3.0, 0.1, 0.2, f64::MIN_POSITIVE]; ROBOTS],
+            relaxed_rows: 2,
+            cost: 1.25e6,
             x: core::array::from_fn(|k| {
                 core::array::from_fn(|b| core::array::from_fn(|c| (k * 100 + b * 10 + c) as f64))
+            }),
+            u: core::array::from_fn(|k| {
+                core::array::from_fn(|i| core::array::from_fn(|c| (k * 100 + i * 10) as f64 - c as f64 * 0.5))
             }),
         }
     }
@@ -354,8 +362,23 @@ mod messages {
         let (n, can) = both_ways(&state(0.5));
         assert!(n < 1024 && can <= 16, "{n} bytes, {can} frames");
         let (n, can) = both_ways(&plan());
-        // The plan's 9 × 3 × 12 states are most of it (2893 bytes here): 46 frames a 60 Hz tick.
-        assert!(n < MAX_FRAME && can <= 48, "{n} bytes, {can} frames");
+        // The plan's 9 × 3 × 12 states and 8 × 2 × 17 inputs, 8 bytes each, are most of it (4786 bytes):
+        // 75 frames a 60 Hz tick.
+        assert!(n < MAX_FRAME && can <= 80, "{n} bytes, {can} frames");
+        let p = plan();
+        assert_eq!(
+            Plan {
+                tick: 77,
+                ..Plan::new(77, &info(&p), &p.trajectory())
+            },
+            p
+        );
+        let setup = Setup {
+            planner: planner(),
+            options: Options::default(),
+        };
+        let (n, _) = both_ways(&setup);
+        assert!(n < 2048, "{n} bytes");
         let commands = Commands {
             tick: 9,
             robot: 1,
@@ -430,6 +453,19 @@ mod messages {
         );
     }
 
+    /// What a solve reported to make `p`.
+    fn info(p: &Plan) -> crate::nmpc::SolveInfo {
+        crate::nmpc::SolveInfo {
+            status: crate::nmpc::Status::MaxIterations,
+            iterations: usize::from(p.iterations),
+            cost: p.cost,
+            max_violation: 0.0,
+            kkt_residual: 0.0,
+            relaxed_rows: usize::from(p.relaxed_rows),
+            max_relaxation: 0.0,
+        }
+    }
+
     #[test]
     fn a_buffer_too_small_for_the_message_is_short() {
         let mut out = [0u8; 200];
@@ -439,9 +475,10 @@ mod messages {
     proptest! {
         #[test]
         fn message_decoders_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..3000)) {
-            for kind in [Kind::Hello, Kind::State, Kind::Plan, Kind::Commands, Kind::Fault] {
+            for kind in [Kind::Hello, Kind::Setup, Kind::State, Kind::Plan, Kind::Commands, Kind::Fault] {
                 let f = Frame { kind, seq: 0, body: &bytes };
                 let _ = decode_message::<Hello>(&f);
+                let _ = decode_message::<Setup>(&f);
                 let _ = decode_message::<TeamState>(&f);
                 let _ = decode_message::<Plan>(&f);
                 let _ = decode_message::<Commands>(&f);
