@@ -13,15 +13,14 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tandem_core::control::follow::hold_grfs;
+use tandem_core::control::follow::{hold_grfs, stage_grfs};
 use tandem_core::control::planner::Planner;
 use tandem_core::control::reconstruct::payload_state;
 use tandem_core::math::vec3::V3;
 use tandem_core::model::barrier::h_body;
-use tandem_core::model::problem::HORIZON;
 use tandem_core::model::problem::{Problem, Trajectory};
 use tandem_core::model::srb::NX_SRB;
-use tandem_core::model::team::{grf_offset, lambda_offset, state_offset, BODIES, LEGS, NX, PAYLOAD, ROBOTS};
+use tandem_core::model::team::{lambda_offset, state_offset, BODIES, LEGS, NX, PAYLOAD, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Outcome, Start};
 use tandem_core::wire::link::messages::{RobotMeasurement, Setup as LinkSetup, TeamState};
 use tandem_mission::scenario::{dist, pushes_at, Scenario, BODY_NAMES};
@@ -132,9 +131,9 @@ impl Controller {
         })
     }
 
-    /// The plan of tick `tick`: the host's `problem` solved here, or the firmware's own from `state`;
-    /// `None` when the link lost it.
-    fn plan(&mut self, problem: &Problem, state: &TeamState) -> Result<Option<Planned>> {
+    /// The plan of this tick: the host's `problem` solved here, or the firmware's own from the team state
+    /// `state` builds (for the link only); `None` when the link lost it.
+    fn plan(&mut self, problem: &Problem, state: impl FnOnce() -> TeamState) -> Result<Option<Planned>> {
         match self {
             Controller::InProcess { solver, cold } => {
                 let info = solver.solve(problem, if *cold { Start::Cold } else { Start::Shifted });
@@ -146,7 +145,7 @@ impl Controller {
                     plan: solver.trajectory(),
                 }))
             }
-            Controller::Firmware(fw) => Ok(fw.plan(state)?.map(|p| Planned {
+            Controller::Firmware(fw) => Ok(fw.plan(&state())?.map(|p| Planned {
                 outcome: p.outcome,
                 iterations: usize::from(p.iterations),
                 relaxed_rows: usize::from(p.relaxed_rows),
@@ -323,9 +322,9 @@ pub fn run_on(
             }
         }
         let problem = planner.problem(tick, &x_meas);
-        let state = team_state(tick, &planner, &x_meas, &feet, scenario.measure_payload);
+        let state = || team_state(tick, &planner, &x_meas, &feet, scenario.measure_payload);
         let t0 = Instant::now();
-        let planned = controller.plan(&problem, &state)?;
+        let planned = controller.plan(&problem, state)?;
         let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
         let t = tick as f64 * TS;
         let (plan, failed, status, iterations, relaxed_rows) = match planned {
@@ -338,15 +337,18 @@ pub fn run_on(
             }
             None => {
                 without += 1;
-                let Some((since, plan)) = last.as_ref().filter(|(since, _)| tick - since < HORIZON as u64)
-                else {
+                // The last plan's stage of the moment, while the plan has one.
+                let held = last.as_ref().and_then(|(since, plan)| {
+                    Some((plan, stage_grfs(plan, usize::try_from(tick - since).ok()?)?))
+                });
+                let Some((plan, grfs)) = held else {
                     aborted = Some(format!(
                         "stopped at t = {t:.3} s: no plan from the firmware for {without} ticks, none left to \
                          follow (the team would damp)"
                     ));
                     break;
                 };
-                grf_cmd = stage_grfs(plan, (tick - since) as usize);
+                grf_cmd = grfs;
                 (plan.clone(), true, "no_plan", 0, 0)
             }
         };
@@ -456,16 +458,6 @@ pub fn run_on(
         header,
         steps,
         summary,
-    })
-}
-
-/// The GRFs of `plan` at stage `stage`.
-fn stage_grfs(plan: &Trajectory, stage: usize) -> Grfs {
-    core::array::from_fn(|i| {
-        core::array::from_fn(|l| {
-            let g = grf_offset(i, l);
-            V3::new(plan.u[stage][g], plan.u[stage][g + 1], plan.u[stage][g + 2])
-        })
     })
 }
 

@@ -130,15 +130,21 @@ impl RobotPlan {
 /// the result says so (the next solve should start cold).
 pub fn hold_grfs(outcome: Outcome, plan: &Trajectory, held: &mut [[V3<f64>; LEGS]; ROBOTS]) -> bool {
     let failed = outcome.failed();
-    if !failed {
-        for (i, robot) in held.iter_mut().enumerate() {
-            for (l, f) in robot.iter_mut().enumerate() {
-                let g = grf_offset(i, l);
-                *f = V3::new(plan.u[0][g], plan.u[0][g + 1], plan.u[0][g + 2]);
-            }
-        }
+    if let (false, Some(first)) = (failed, stage_grfs(plan, 0)) {
+        *held = first;
     }
     failed
+}
+
+/// Every robot's GRFs at stage `stage` of `plan`, per foot (world); `None` past the plan's last stage.
+pub fn stage_grfs(plan: &Trajectory, stage: usize) -> Option<[[V3<f64>; LEGS]; ROBOTS]> {
+    let u = plan.u.get(stage)?;
+    Some(core::array::from_fn(|i| {
+        core::array::from_fn(|l| {
+            let g = grf_offset(i, l);
+            V3::new(u[g], u[g + 1], u[g + 2])
+        })
+    }))
 }
 
 /// Where a foot lifted off and when.
