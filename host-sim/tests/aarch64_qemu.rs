@@ -6,6 +6,7 @@
 //!
 //! Without the build the tests skip, unless `CI_REQUIRE_PIN=1`.
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -29,26 +30,35 @@ fn aarch64_bin() -> Option<PathBuf> {
     )
 }
 
-/// Runs `tandem-sim args` natively (`None`) or the aarch64 build under qemu-user.
-fn tandem_sim(arm: Option<&Path>, args: &[&str]) {
-    let mut cmd = match arm {
+/// `qemu-aarch64` running the aarch64 build `bin`, with `options` for QEMU itself.
+fn under_qemu(bin: &Path, options: &[&OsStr]) -> Command {
+    let mut c = Command::new("qemu-aarch64");
+    c.args(["-L", "/usr/aarch64-linux-gnu"]).args(options).arg(bin);
+    c
+}
+
+/// Runs `tandem-sim args` natively (`None`) or the aarch64 build under qemu-user; its standard output.
+fn tandem_sim(arm: Option<&Path>, args: &[&str]) -> String {
+    let cmd = match arm {
         None => Command::new(env!("CARGO_BIN_EXE_tandem-sim")),
-        Some(bin) => {
-            let mut c = Command::new("qemu-aarch64");
-            c.args(["-L", "/usr/aarch64-linux-gnu"]).arg(bin);
-            c
-        }
+        Some(bin) => under_qemu(bin, &[]),
     };
+    output(cmd, args)
+}
+
+/// Runs `cmd args` in the workspace; its standard output, or a panic with its standard error.
+fn output(mut cmd: Command, args: &[&str]) -> String {
     let out = cmd
         .current_dir(root())
         .args(args)
         .output()
-        .unwrap_or_else(|e| panic!("cannot start tandem-sim {args:?} ({arm:?}): {e}"));
+        .unwrap_or_else(|e| panic!("cannot start {cmd:?}: {e}"));
     assert!(
         out.status.success(),
-        "tandem-sim {args:?} ({arm:?}) failed: {}",
+        "{cmd:?} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+    String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 /// `v` without the [`WALL_CLOCK`] keys, at any depth.
@@ -128,4 +138,118 @@ fn the_closed_loop_equals_the_x86_64_one_bit_for_bit() {
     for (i, (a, b)) in x86.iter().zip(&aarch64).enumerate() {
         assert_eq!(a, b, "log line {i} differs");
     }
+}
+
+/// tools/qemu-insn-count.c built into `dir` with the host's gcc: a QEMU plugin that prints the guest
+/// instructions executed.
+fn instruction_counter(dir: &Path) -> PathBuf {
+    let plugin = dir.join("libinsn.so");
+    let source = root().join("tools/qemu-insn-count.c");
+    let status = Command::new("gcc")
+        .args(["-shared", "-fPIC", "-O2", "-o"])
+        .args([&plugin, &source])
+        .status()
+        .unwrap_or_else(|e| panic!("cannot run gcc for {}: {e}", source.display()));
+    assert!(status.success(), "gcc failed on {}", source.display());
+    plugin
+}
+
+/// The guest instructions the aarch64 `tandem-sim args` executes (the plugin's count, on QEMU's log), and
+/// its standard output.
+fn counted(arm: &Path, plugin: &Path, args: &[&str]) -> (u64, String) {
+    let log = tempfile::NamedTempFile::new().unwrap();
+    let options = [
+        OsStr::new("-plugin"),
+        plugin.as_os_str(),
+        OsStr::new("-d"),
+        OsStr::new("plugin"),
+        OsStr::new("-D"),
+        log.path().as_os_str(),
+    ];
+    let out = output(under_qemu(arm, &options), args);
+    let text = std::fs::read_to_string(log.path()).unwrap();
+    let n = text
+        .lines()
+        .find_map(|l| l.strip_prefix("insns ")?.parse().ok())
+        .unwrap_or_else(|| panic!("no instruction count on QEMU's log: {text}"));
+    (n, out)
+}
+
+/// The number after `key` in `text` (` iterations 10`).
+fn number_after(text: &str, key: &str) -> u64 {
+    text.split_once(key)
+        .and_then(|(_, rest)| rest.split_whitespace().next()?.parse().ok())
+        .unwrap_or_else(|| panic!("no `{key}` in {text}"))
+}
+
+/// The iterations of each warm cycle, from `solve --closed-loop`'s `iterations [9, 6, …]`.
+fn cycle_iterations(text: &str) -> Vec<u64> {
+    let list = text
+        .split_once("warm cycles: iterations [")
+        .and_then(|(_, rest)| rest.split_once(']'))
+        .unwrap_or_else(|| panic!("no cycle iterations in {text}"))
+        .0;
+    list.split(", ").map(|n| n.parse().unwrap()).collect()
+}
+
+/// Instructions per interior-point iteration on aarch64, counted under qemu-user by a TCG plugin
+/// (tools/qemu-insn-count.c) as differences between two runs that differ by whole solves, so the
+/// program's start, its file reading and its output cancel: one cold solve is `--repeat 2` less
+/// `--repeat 1`, ten warm cycles (shift, warm start, solve, as the controller's tick) are `--closed-loop 20`
+/// less `--closed-loop 10`. Prints the figures for the README's Cortex-A76 projection.
+///
+/// What is checked: the count repeats (the same run counted twice agrees to 1e-5: only the timing
+/// statistics' sort depends on the clock), and a cold and a warm iteration cost the same within 25 % —
+/// both are one factorization of the same problem's KKT system; a difference that picked up work outside
+/// the solves (start-up, output) would show as a larger gap.
+#[test]
+fn instructions_per_iteration_are_counted() {
+    let Some(arm) = aarch64_bin() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let plugin = instruction_counter(dir.path());
+    let instance = "tests/benches/data/random_001.json";
+    let solve = |extra: &[&str]| {
+        let args: Vec<&str> = ["solve", instance, "--simd", "portable"]
+            .iter()
+            .chain(extra)
+            .copied()
+            .collect();
+        counted(&arm, &plugin, &args)
+    };
+    let (one, _) = solve(&["--repeat", "1"]);
+    let (two, out) = solve(&["--repeat", "2"]);
+    let cold_iterations = number_after(&out, " iterations ");
+    let (ten, _) = solve(&["--closed-loop", "10"]);
+    let (ten_again, _) = solve(&["--closed-loop", "10"]);
+    let (twenty, out) = solve(&["--closed-loop", "20"]);
+    let warm = cycle_iterations(&out);
+    assert_eq!(warm.len(), 20, "{out}");
+    let warm_iterations: u64 = warm[10..].iter().sum();
+
+    let spread = ten.abs_diff(ten_again) as f64 / ten as f64;
+    assert!(
+        spread < 1e-5,
+        "the same run counted {ten} and {ten_again} instructions"
+    );
+    assert!(two > one && twenty > ten, "{one} {two} {ten} {twenty}");
+    let cold = (two - one) as f64;
+    let per_cold = cold / cold_iterations as f64;
+    let per_warm = (twenty - ten) as f64 / warm_iterations as f64;
+    println!(
+        "aarch64 ({instance}, portable products), instructions counted under qemu-aarch64:\n  \
+         cold solve: {:.2} M in {cold_iterations} iterations, {:.3} M per iteration\n  \
+         warm cycles 11-20: {:.2} M in {warm_iterations} iterations ({:?}), {:.3} M per iteration\n  \
+         the program's start and output (--repeat 1 less one solve): {:.2} M",
+        cold * 1e-6,
+        per_cold * 1e-6,
+        (twenty - ten) as f64 * 1e-6,
+        &warm[10..],
+        per_warm * 1e-6,
+        (one as f64 - cold) * 1e-6,
+    );
+    let gap = (per_cold - per_warm).abs() / per_cold.min(per_warm);
+    assert!(
+        gap < 0.25,
+        "a cold iteration counts {per_cold:.0} instructions and a warm one {per_warm:.0}"
+    );
 }
