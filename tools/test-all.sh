@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite, on a fresh machine: installs what the tests need (the Cortex-M and aarch64 Linux
 # targets, QEMU system and user emulation, the aarch64 cross linker, the Python reference tools:
-# CasADi/IPOPT, Pinocchio; MuJoCo 3.17), then runs every test of the workspace with
-# the optimized test profile, and the MuJoCo plant's tests (feature `mujoco`).
+# CasADi/IPOPT, Pinocchio; MuJoCo 3.17), fuzzes the wire decoders briefly (tools/fuzz.sh), then runs every
+# test of the workspace with the optimized test profile, and the MuJoCo plant's tests (feature `mujoco`).
 #
 #   tools/test-all.sh            # what CI runs (after fmt and clippy)
 set -euo pipefail
@@ -28,6 +28,10 @@ export CI_REQUIRE_PIN=1
 
 # The MCU build of the core: no std, no alloc.
 cargo build -q -p tandem-core --target thumbv7em-none-eabihf
+
+# Coverage-guided fuzzing of the wire decoders, 8 s a target on the committed corpus (about 2 min with the
+# build); `cargo test --workspace` below replays the corpus through the same checks.
+bash tools/fuzz.sh 8
 
 # The full-order plant links libmujoco from the venv (MUJOCO_DYNAMIC_LINK_DIR, LD_LIBRARY_PATH). The
 # runtime's end-to-end tests (host-linux/tests/bridge_e2e.rs) drive `tandem-sim bridge`, built with the

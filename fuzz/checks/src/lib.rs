@@ -1,0 +1,38 @@
+//! What the fuzz targets check of the core's wire decoders, once, for two callers: the libFuzzer targets
+//! (`fuzz/fuzz_targets/`, built by `tools/fuzz.sh` with coverage instrumentation) and the corpus replay
+//! test (`tests/tests/fuzz_corpus.rs`, which runs every file of `fuzz/corpus/<target>/` through the same
+//! check in every `cargo test --workspace`, so the corpus is a regression suite wherever the tests run).
+//!
+//! Each check takes the raw bytes of one input and panics when a property fails. Beyond "no panic", every
+//! check holds the decoders to what they promise: what decodes re-encodes to the same bytes where the
+//! format is canonical (to a fixed point where it is not), and each rejection's reason is true of the bytes.
+//!
+//! The inputs are plain bytes in formats documented here (a CAN frame sequence is [`can::input`]'s), not
+//! `arbitrary`'s: the corpus must stay readable by the replay test whatever version of a crate reads it,
+//! and its seeds are written from real messages (`write_fuzz_seeds` in the replay test).
+
+pub mod can;
+mod dds;
+mod envelope;
+mod messages;
+mod stream;
+
+pub use can::link_can;
+pub use dds::{dds_go2, dds_pose, dds_rpc};
+pub use envelope::link_envelope;
+pub use messages::link_messages;
+pub use stream::link_stream;
+
+/// A target's check of one input: it panics when a property fails.
+pub type Check = fn(&[u8]);
+
+/// Every fuzz target by name (its folder in `fuzz/corpus/`, its binary in `fuzz/fuzz_targets/`) and check.
+pub const TARGETS: [(&str, Check); 7] = [
+    ("link_envelope", link_envelope),
+    ("link_stream", link_stream),
+    ("link_can", link_can),
+    ("link_messages", link_messages),
+    ("dds_go2", dds_go2),
+    ("dds_pose", dds_pose),
+    ("dds_rpc", dds_rpc),
+];
