@@ -11,6 +11,7 @@ use tandem_mission::instance::load_problem;
 use tandem_mission::scenario::{DenseProducts, Scenario};
 use tandem_mission::solution::ResultFile;
 use tandem_sim::evaluate::EvalReport;
+use tandem_sim::firmware::{Board, FirmwareLink};
 use tandem_sim::record::read_log;
 use tandem_sim::run::{write_outputs, ControllerKind};
 use tandem_sim::solve::{closed_loop, result_file, solve_repeated, StartFrom};
@@ -149,14 +150,20 @@ enum Command {
         #[arg(long, value_enum)]
         simd: Option<SimdArg>,
         /// Where the NMPC and its planner run: `in-process`, or `firmware` — on the Cortex-M7 firmware
-        /// under QEMU (`qemu-system-arm`, mps2-an500), in lockstep over its UART (README, Firmware).
+        /// under QEMU (`qemu-system-arm`, mps2-an500), in lockstep over its UART, or on a board on a CAN-FD
+        /// bus (`--firmware-link`; README, Hardware in the loop).
         #[arg(long, value_enum, default_value_t = ControllerArg::InProcess)]
         controller: ControllerArg,
         /// With `--controller firmware`: the firmware ELF (default: the README's build of `tandem-hil`).
         #[arg(long, value_name = "ELF")]
         firmware: Option<PathBuf>,
-        /// With `--controller firmware`: lose (`drop:P`) or corrupt (`corrupt:P`, one bit flipped) each
-        /// frame of the link, either way, with probability P (seeded from the scenario's seed).
+        /// With `--controller firmware`: `uart` (the firmware under QEMU, over its UART) or `can:IFACE` (a
+        /// board on the CAN-FD bus at the SocketCAN interface IFACE, instead of QEMU).
+        #[arg(long, value_name = "LINK", default_value = "uart")]
+        firmware_link: FirmwareLink,
+        /// With `--controller firmware`: lose (`drop:P`), corrupt (`corrupt:P`, one bit flipped), and on a
+        /// CAN bus also repeat (`duplicate:P`) or swap with the next (`reorder:P`) each frame of the link,
+        /// either way, with probability P (seeded from the scenario's seed).
         #[arg(long, value_name = "FAULT")]
         link_fault: Option<tandem_sim::firmware::LinkFault>,
         /// With `--controller firmware`: write every frame of the link as the CAN-FD frames it would be on
@@ -329,14 +336,18 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             simd,
             controller,
             firmware,
+            firmware_link,
             link_fault,
             can_log,
         } => {
             let controller = match controller {
                 ControllerArg::InProcess => {
                     anyhow::ensure!(
-                        firmware.is_none() && link_fault.is_none() && can_log.is_none(),
-                        "--firmware, --link-fault and --can-log need --controller firmware"
+                        firmware.is_none()
+                            && firmware_link == FirmwareLink::Uart
+                            && link_fault.is_none()
+                            && can_log.is_none(),
+                        "--firmware, --firmware-link, --link-fault and --can-log need --controller firmware"
                     );
                     ControllerKind::InProcess
                 }
@@ -346,8 +357,20 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
                         "--controller firmware runs the NMPC on the firmware against the SRB plant; the \
                          MuJoCo plant's whole-body controllers run in this process (drop --plant {plant})"
                     );
+                    let board = match firmware_link {
+                        FirmwareLink::Uart => Board::Qemu {
+                            elf: tandem_sim::firmware::firmware_elf(firmware.as_deref())?,
+                        },
+                        FirmwareLink::Can(iface) => {
+                            anyhow::ensure!(
+                                firmware.is_none(),
+                                "--firmware names the ELF QEMU runs; a board on the bus runs its own"
+                            );
+                            Board::Can(tandem_sim::socketcan::CanBus::open(&iface)?)
+                        }
+                    };
                     ControllerKind::Firmware {
-                        elf: tandem_sim::firmware::firmware_elf(firmware.as_deref())?,
+                        board,
                         fault: link_fault,
                         can_log,
                     }

@@ -1,9 +1,10 @@
 //! The closed loop of `tandem-sim run`: the SRB plant at 1 kHz, the NMPC at 60 Hz warm-started from its last
 //! plan, the trot and footholds of the core's planner, the payload reconstructed from the robots; a record
 //! per tick and the summary of the run. The NMPC runs in this process or, with
-//! [`ControllerKind::Firmware`], with its planner on the firmware under QEMU ([`crate::firmware`]).
+//! [`ControllerKind::Firmware`], with its planner on a board: the firmware under QEMU, or a board on a CAN-FD
+//! bus ([`crate::firmware`]).
 
-use crate::firmware::{Firmware, LinkFault, LinkSummary};
+use crate::firmware::{Board, Firmware, LinkFault, LinkSummary};
 use crate::noise::Rng;
 use crate::plant::{Grfs, Plant, PlantParams, Pushes, TickReport};
 use crate::record::{write_log, ObstacleInfo, PushWindow, RunHeader, StepRecord};
@@ -90,15 +91,14 @@ pub struct Summary {
 }
 
 /// Where the NMPC and its planner run.
-#[derive(Clone, Debug, Default)]
+#[derive(Debug, Default)]
 pub enum ControllerKind {
     /// In this process (the default).
     #[default]
     InProcess,
-    /// On the firmware at `elf` under QEMU, over its link with `fault` simulated; its frames logged as
-    /// CAN-FD frames into `can_log`.
+    /// On `board`, over its link with `fault` simulated; its frames logged as CAN-FD frames into `can_log`.
     Firmware {
-        elf: PathBuf,
+        board: Board,
         fault: Option<LinkFault>,
         can_log: Option<PathBuf>,
     },
@@ -115,7 +115,7 @@ struct Planned {
 /// The running controller.
 enum Controller {
     InProcess { solver: Box<Nmpc>, cold: bool },
-    Firmware(Box<Firmware>),
+    Firmware(Firmware),
 }
 
 impl Controller {
@@ -125,9 +125,11 @@ impl Controller {
                 solver: Box::new(Nmpc::new(setup.options)),
                 cold: true,
             },
-            ControllerKind::Firmware { elf, fault, can_log } => Controller::Firmware(Box::new(
-                Firmware::start(elf, setup, *fault, seed, can_log.as_deref())?,
-            )),
+            ControllerKind::Firmware {
+                board,
+                fault,
+                can_log,
+            } => Controller::Firmware(Firmware::start(board, setup, *fault, seed, can_log.as_deref())?),
         })
     }
 

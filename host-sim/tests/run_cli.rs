@@ -183,6 +183,63 @@ fn the_runtime_options_are_refused_on_the_srb_plant() {
     }
 }
 
+/// `--firmware-link` and the CAN bus's faults are checked before a run, each refusal naming its reason: an
+/// unknown link, the link without `--controller firmware`, `--firmware` with a bus, a fault the UART does
+/// not have, and a CAN interface this machine lacks (here: no CAN in the kernel at all).
+#[test]
+fn the_firmware_link_options_are_refused_with_their_reasons() {
+    let any_file = root().join("Cargo.toml");
+    let any_file = any_file.to_str().unwrap();
+    let cases: [(&[&str], &[&str]); 5] = [
+        (
+            &["--controller", "firmware", "--firmware-link", "serial"],
+            &["expected uart or can:IFACE"],
+        ),
+        (&["--firmware-link", "can:can0"], &["need --controller firmware"]),
+        (
+            &[
+                "--controller",
+                "firmware",
+                "--firmware-link",
+                "can:can0",
+                "--firmware",
+                any_file,
+            ],
+            &["a board on the bus runs its own"],
+        ),
+        (
+            &[
+                "--controller",
+                "firmware",
+                "--firmware",
+                any_file,
+                "--link-fault",
+                "duplicate:0.1",
+            ],
+            &["a CAN bus's faults", "--firmware-link can:IFACE"],
+        ),
+        (
+            &["--controller", "firmware", "--firmware-link", "can:tandemnone0"],
+            &["no CAN support in this kernel", "no interface tandemnone0"],
+        ),
+    ];
+    for (flags, reasons) in cases {
+        let mut args = vec!["run", "host-sim/scenarios/exp1.toml", "--quiet", "--no-plots"];
+        args.extend_from_slice(flags);
+        let out = Command::new(env!("CARGO_BIN_EXE_tandem-sim"))
+            .current_dir(root())
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
+        assert!(
+            reasons.iter().any(|r| err.contains(r)) && !err.contains("panicked"),
+            "{flags:?}: {err}"
+        );
+    }
+}
+
 /// A small sweep: one row per run in the CSV, the rates and the heaviest payload in sweep.json, the plots.
 #[test]
 fn sweep_writes_rates_and_the_heaviest_payload() {
