@@ -4,6 +4,7 @@
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
+use std::f64::consts::TAU;
 use std::path::Path;
 use tandem_core::math::vec3::V3;
 use tandem_core::model::friction::FrictionParams;
@@ -323,78 +324,22 @@ impl Scenario {
         Ok(s)
     }
 
-    /// Value checks serde cannot make, naming the key (also for scenarios built in code). Whether a body
-    /// starts inside an obstacle is checked by the run, which knows where the bodies stand.
+    /// Value checks serde cannot make, naming the key (also for scenarios built in code): every key in the
+    /// range [`Scenario::bounds`] gives it, and the checks between keys. Whether a body starts inside an
+    /// obstacle is checked by the run, which knows where the bodies stand.
     pub fn validate(&self) -> Result<()> {
-        positive("duration_s", self.duration_s)?;
-        positive("v_des", self.v_des)?;
-        non_negative("d_thr", self.d_thr)?;
-        finite("start.payload_xy", &self.start.payload_xy)?;
-        finite("start.yaw", &[self.start.yaw])?;
-        finite("goal.payload_xy", &self.goal.payload_xy)?;
-        non_negative("goal.tolerance_m", self.goal.tolerance_m)?;
-        positive("gait.period_s", self.gait.period_s)?;
-        non_negative("gait.stand_s", self.gait.stand_s)?;
-        non_negative("gait.raibert_gain", self.gait.raibert_gain)?;
-        non_negative("gait.reach_m", self.gait.reach_m)?;
-        non_negative("gait.swing_height_m", self.gait.swing_height_m)?;
-        let c = &self.controller;
-        positive("controller.payload_mass", c.payload_mass)?;
-        if c.max_iter == 0 {
-            bail!("key `controller.max_iter`: must be at least 1");
-        }
-        if c.rti_steps == 0 || c.rti_steps > c.max_iter {
-            bail!(
-                "key `controller.rti_steps`: must be from 1 to `controller.max_iter` ({}), got {}",
-                c.max_iter,
-                c.rti_steps
-            );
-        }
-        if c.mode == SolveMode::Converged && c.rti_steps != 1 {
-            bail!("key `controller.rti_steps`: only with `controller.mode = \"rti\"`");
-        }
-        positive("controller.tol", c.tol)?;
-        positive("controller.mu", c.mu)?;
-        positive("controller.fz_max", c.fz_max)?;
-        positive("controller.lead_m", c.lead_m)?;
-        non_negative("controller.margin_m", c.margin_m)?;
-        let p = &self.plant;
-        if let Some(m) = p.payload_mass {
-            positive("plant.payload_mass", m)?;
-        }
-        if let Some(dt) = p.dt {
-            positive("plant.dt", dt)?;
-            if dt > 1e-3 {
-                bail!("key `plant.dt`: the plant integrates at 1 kHz or finer; {dt} s is coarser");
-            }
-        }
-        non_negative("plant.grf_lag_s", p.grf_lag_s)?;
-        non_negative("plant.grf_delay_s", p.grf_delay_s)?;
-        let n = &p.noise;
-        for (key, v) in [
-            ("plant.noise.position_m", n.position_m),
-            ("plant.noise.angle_rad", n.angle_rad),
-            ("plant.noise.velocity_mps", n.velocity_mps),
-            ("plant.noise.rate_radps", n.rate_radps),
-        ] {
-            non_negative(key, v)?;
-        }
         if self.obstacles.len() > MAX_OBSTACLES {
             bail!(
                 "key `obstacles`: {} obstacles, this build's NMPC carries at most {MAX_OBSTACLES}",
                 self.obstacles.len()
             );
         }
-        for (i, o) in self.obstacles.iter().enumerate() {
-            finite(&format!("obstacles[{i}].xy"), &o.xy)?;
-            non_negative(&format!("obstacles[{i}].radius"), o.radius)?;
+        for (key, v, range) in self.bounds() {
+            range.check(&key, v)?;
         }
-        for (i, push) in self.pushes.iter().enumerate() {
-            finite(&format!("pushes[{i}].force"), &push.force)?;
-            finite(&format!("pushes[{i}].t0"), &[push.t0, push.t1])?;
-            if push.t1 < push.t0 {
-                bail!("key `pushes[{i}]`: t1 = {} is before t0 = {}", push.t1, push.t0);
-            }
+        let c = &self.controller;
+        if c.mode == SolveMode::Converged && c.rti_steps != 1 {
+            bail!("key `controller.rti_steps`: only with `controller.mode = \"rti\"`");
         }
         // The goal pose must be safe, or no run can end there.
         for (b, xy) in self.goal_pose().iter().enumerate() {
@@ -420,6 +365,206 @@ impl Scenario {
             );
         }
         Ok(())
+    }
+
+    /// Every numeric key of the scenario a run reads, with its value and the range it must lie in (the
+    /// table of ranges; [`Scenario::validate`] checks them in this order). Absent optional keys are left
+    /// out; `seed` takes any value. A range may depend on a key listed before it (`controller.rti_steps`
+    /// on `controller.max_iter`, a push's `t1` on its `t0`).
+    pub fn bounds(&self) -> Vec<(String, f64, KeyRange)> {
+        use KeyRange as R;
+        let mut rows: Vec<(String, f64, KeyRange)> = Vec::new();
+        let mut one = |key: &str, v: f64, r: KeyRange| rows.push((key.to_string(), v, r));
+        let world = R::within(1e3, "m: a mission's world; farther is a typo, not a course");
+        one(
+            "duration_s",
+            self.duration_s,
+            R::above(0.0, 3600.0, "s of simulated time: up to an hour"),
+        );
+        one(
+            "v_des",
+            self.v_des,
+            R::above(0.0, 2.0, "m/s: a trot's speed; the paper walks at 0.3"),
+        );
+        one("d_thr", self.d_thr, R::closed(0.0, 5.0, "m"));
+        for (k, v) in self.start.payload_xy.iter().enumerate() {
+            one(&format!("start.payload_xy[{k}]"), *v, world);
+        }
+        one(
+            "start.yaw",
+            self.start.yaw,
+            R::within(TAU, "rad: a turn either way"),
+        );
+        for (k, v) in self.goal.payload_xy.iter().enumerate() {
+            one(&format!("goal.payload_xy[{k}]"), *v, world);
+        }
+        one(
+            "goal.tolerance_m",
+            self.goal.tolerance_m,
+            R::closed(0.0, 1.0, "m; 0 never halts"),
+        );
+        let g = &self.gait;
+        one(
+            "gait.period_s",
+            g.period_s,
+            R::closed(0.1, 2.0, "s: at least 6 NMPC ticks, at most a slow walk's step"),
+        );
+        one("gait.stand_s", g.stand_s, R::closed(0.0, 60.0, "s"));
+        one("gait.raibert_gain", g.raibert_gain, R::closed(0.0, 0.5, "s"));
+        one(
+            "gait.reach_m",
+            g.reach_m,
+            R::closed(0.0, 0.3, "m: within a Go2's stride (its legs are 0.43 m long)"),
+        );
+        one("gait.swing_height_m", g.swing_height_m, R::closed(0.0, 0.25, "m"));
+        let c = &self.controller;
+        // The controller's model: what the team is meant to carry; the plant's truth may be heavier (the
+        // sweep's masses run to 20 kg by default).
+        let model_mass = R::above(
+            0.0,
+            50.0,
+            "kg: positive, and far beyond what two Go2s carry above 50",
+        );
+        let true_mass = R::above(
+            0.0,
+            100.0,
+            "kg: positive; up to 100 kg, for sweeps past what the team carries",
+        );
+        let inertia = R::above(0.0, 100.0, "kg m², body-frame diagonal: positive");
+        let payload_mount = R::within(2.0, "m, payload frame");
+        let robot_mount = R::within(0.5, "m, trunk frame: a point on the robot");
+        let mut body = |prefix: &str,
+                        mass: Option<f64>,
+                        mass_range: KeyRange,
+                        payload_inertia: Option<[f64; 3]>,
+                        payload_mounts: Option<[[f64; 3]; 2]>,
+                        mount: Option<[f64; 3]>| {
+            if let Some(m) = mass {
+                one(&format!("{prefix}.payload_mass"), m, mass_range);
+            }
+            for (k, v) in payload_inertia.iter().flatten().enumerate() {
+                one(&format!("{prefix}.payload_inertia[{k}]"), *v, inertia);
+            }
+            for (b, m) in payload_mounts.iter().flatten().enumerate() {
+                for (k, v) in m.iter().enumerate() {
+                    one(&format!("{prefix}.payload_mounts[{b}][{k}]"), *v, payload_mount);
+                }
+            }
+            for (k, v) in mount.iter().flatten().enumerate() {
+                one(&format!("{prefix}.robot_mount[{k}]"), *v, robot_mount);
+            }
+        };
+        body(
+            "controller",
+            Some(c.payload_mass),
+            model_mass,
+            c.payload_inertia,
+            Some(c.payload_mounts),
+            Some(c.robot_mount),
+        );
+        let p = &self.plant;
+        body(
+            "plant",
+            p.payload_mass,
+            true_mass,
+            p.payload_inertia,
+            p.payload_mounts,
+            p.robot_mount,
+        );
+        one(
+            "controller.max_iter",
+            c.max_iter as f64,
+            R::closed(1.0, 100.0, "iterations per solve; the paper caps IPOPT at 10"),
+        );
+        one(
+            "controller.rti_steps",
+            c.rti_steps as f64,
+            R::closed(
+                1.0,
+                c.max_iter as f64,
+                "steps per tick, from 1 to `controller.max_iter`",
+            ),
+        );
+        one(
+            "controller.tol",
+            c.tol,
+            R::closed(
+                1e-12,
+                1e-2,
+                "scaled KKT residual: finer is rounding, coarser is not converged",
+            ),
+        );
+        one("controller.mu", c.mu, R::above(0.0, 1.5, "friction coefficient"));
+        one(
+            "controller.fz_max",
+            c.fz_max,
+            R::above(0.0, 1000.0, "N per foot: a standing Go2 puts about 40 N on each"),
+        );
+        one("controller.lead_m", c.lead_m, R::above(0.0, 5.0, "m"));
+        one("controller.margin_m", c.margin_m, R::closed(0.0, 0.5, "m"));
+        if let Some(dt) = p.dt {
+            one(
+                "plant.dt",
+                dt,
+                R::closed(
+                    1e-5,
+                    1e-3,
+                    "s: the plant integrates at 1 kHz or finer; finer than 10 µs only slows it",
+                ),
+            );
+        }
+        one("plant.grf_lag_s", p.grf_lag_s, R::closed(0.0, 1.0, "s"));
+        one(
+            "plant.grf_delay_s",
+            p.grf_delay_s,
+            R::closed(0.0, 1.0, "s: the plant's delay line holds at most 1 s"),
+        );
+        let n = &p.noise;
+        one("plant.noise.position_m", n.position_m, R::closed(0.0, 0.5, "m"));
+        one("plant.noise.angle_rad", n.angle_rad, R::closed(0.0, 0.5, "rad"));
+        one(
+            "plant.noise.velocity_mps",
+            n.velocity_mps,
+            R::closed(0.0, 1.0, "m/s"),
+        );
+        one(
+            "plant.noise.rate_radps",
+            n.rate_radps,
+            R::closed(0.0, 1.0, "rad/s"),
+        );
+        for (i, o) in self.obstacles.iter().enumerate() {
+            for (k, v) in o.xy.iter().enumerate() {
+                one(&format!("obstacles[{i}].xy[{k}]"), *v, world);
+            }
+            one(
+                &format!("obstacles[{i}].radius"),
+                o.radius,
+                R::closed(0.0, 2.0, "m"),
+            );
+        }
+        for (i, push) in self.pushes.iter().enumerate() {
+            one(
+                &format!("pushes[{i}].t0"),
+                push.t0,
+                R::closed(0.0, 3600.0, "s of scenario time"),
+            );
+            one(
+                &format!("pushes[{i}].t1"),
+                push.t1,
+                R::closed(push.t0, 3600.0, "s: from the push's t0"),
+            );
+            for (k, v) in push.force.iter().enumerate() {
+                one(
+                    &format!("pushes[{i}].force[{k}]"),
+                    *v,
+                    R::within(
+                        1000.0,
+                        "N: seven times a Go2's weight (the sweep pushes with up to 300)",
+                    ),
+                );
+            }
+        }
+        rows
     }
 
     /// Where robot 1, robot 2 and the payload stand in the plane at the goal, yaw along the line (as the
@@ -508,26 +653,97 @@ pub fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
-fn finite(key: &str, v: &[f64]) -> Result<()> {
-    if v.iter().all(|x| x.is_finite()) {
-        Ok(())
-    } else {
-        bail!("key `{key}`: not a finite number")
+/// The values a key admits: from `lo` to `hi`, each bound included unless it is open; `why` gives the
+/// unit and, where it is not obvious, the reason. Scenario files ([`Scenario::bounds`]) and the Go2
+/// runtime's configuration check every numeric key with one; the error names the key, the value, the range
+/// and the reason: ``key `controller.max_iter`: 1000 is outside [1, 100] (iterations per solve; …)``. NaN
+/// lies in no range.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KeyRange {
+    pub lo: f64,
+    pub lo_open: bool,
+    pub hi: f64,
+    pub hi_open: bool,
+    pub why: &'static str,
+}
+
+impl KeyRange {
+    /// `[lo, hi]`.
+    pub const fn closed(lo: f64, hi: f64, why: &'static str) -> KeyRange {
+        KeyRange {
+            lo,
+            lo_open: false,
+            hi,
+            hi_open: false,
+            why,
+        }
+    }
+
+    /// `(lo, hi]`: above `lo`, up to `hi`.
+    pub const fn above(lo: f64, hi: f64, why: &'static str) -> KeyRange {
+        KeyRange {
+            lo_open: true,
+            ..KeyRange::closed(lo, hi, why)
+        }
+    }
+
+    /// `[lo, hi)`: from `lo`, below `hi`.
+    pub const fn below(lo: f64, hi: f64, why: &'static str) -> KeyRange {
+        KeyRange {
+            hi_open: true,
+            ..KeyRange::closed(lo, hi, why)
+        }
+    }
+
+    /// `[-m, m]`.
+    pub const fn within(m: f64, why: &'static str) -> KeyRange {
+        KeyRange::closed(-m, m, why)
+    }
+
+    pub fn contains(&self, v: f64) -> bool {
+        let above = if self.lo_open { v > self.lo } else { v >= self.lo };
+        let below = if self.hi_open { v < self.hi } else { v <= self.hi };
+        above && below
+    }
+
+    /// Bails naming `key`, `v` and the range unless the range contains `v`.
+    pub fn check(&self, key: &str, v: f64) -> Result<()> {
+        if self.contains(v) {
+            return Ok(());
+        }
+        let why = if self.why.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", self.why)
+        };
+        bail!("key `{key}`: {} is outside {self}{why}", number(v, false))
     }
 }
 
-fn positive(key: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        bail!("key `{key}`: must be positive, found {v}")
+impl std::fmt::Display for KeyRange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}{}, {}{}",
+            if self.lo_open { '(' } else { '[' },
+            number(self.lo, true),
+            number(self.hi, true),
+            if self.hi_open { ')' } else { ']' }
+        )
     }
 }
 
-fn non_negative(key: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        bail!("key `{key}`: must be zero or positive, found {v}")
+/// `x` for an error message: as written, in exponent form if very large or small (`1e300`, not 301 digits),
+/// a bound (`round`) to three decimals (`16.667`, not 16.666666666666668).
+fn number(x: f64, round: bool) -> String {
+    let a = x.abs();
+    if x != 0.0 && x.is_finite() && !(1e-4..1e6).contains(&a) {
+        return format!("{x:e}");
     }
+    let plain = format!("{x}");
+    if !round || plain.len() <= 7 {
+        return plain;
+    }
+    let r = format!("{x:.3}");
+    r.trim_end_matches('0').trim_end_matches('.').to_string()
 }

@@ -1,0 +1,221 @@
+//! Every shipped scenario loads, and every bounded key of a scenario ([`Scenario::bounds`]) refuses a value
+//! just outside its range, naming the key and the range, and takes the bound itself.
+
+use std::path::Path;
+use tandem_mission::scenario::Scenario;
+
+/// Every key a scenario has, the optional ones included.
+const EVERY_KEY: &str = r#"
+name = "every-key"
+duration_s = 60.0
+seed = 3
+v_des = 0.3
+d_thr = 0.5
+measure_payload = false
+robot = "go2"
+start = { payload_xy = [0.0, 0.0], yaw = 0.0 }
+goal = { payload_xy = [4.0, 0.0], tolerance_m = 0.05 }
+
+[gait]
+period_s = 0.4
+stand_s = 0.5
+raibert_gain = 0.03
+reach_m = 0.12
+swing_height_m = 0.08
+
+[controller]
+payload_mass = 5.0
+payload_inertia = [0.05, 0.28, 0.3]
+payload_mounts = [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]
+robot_mount = [0.0, 0.0, 0.1]
+max_iter = 10
+mode = "rti"
+rti_steps = 1
+tol = 1e-8
+mu = 0.6
+fz_max = 150.0
+lead_m = 0.25
+margin_m = 0.01
+
+[plant]
+payload_mass = 11.2
+payload_inertia = [0.1, 0.6, 0.7]
+payload_mounts = [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]
+robot_mount = [0.0, 0.0, 0.1]
+dt = 1e-3
+grf_lag_s = 0.01
+grf_delay_s = 0.005
+
+[plant.noise]
+position_m = 0.001
+angle_rad = 0.002
+velocity_mps = 0.01
+rate_radps = 0.02
+
+[[obstacles]]
+xy = [2.0, 1.0]
+radius = 0.1
+
+[[pushes]]
+t0 = 6.0
+t1 = 6.2
+body = "robot2"
+force = [0.0, 100.0, 0.0]
+"#;
+
+#[test]
+fn every_shipped_scenario_loads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../host-sim/scenarios");
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            Scenario::read(&path).unwrap_or_else(|e| panic!("{e:#}"));
+            names.push(path.file_stem().unwrap().to_string_lossy().into_owned());
+        }
+    }
+    names.sort();
+    assert_eq!(names, ["exp1", "exp2", "exp3", "exp4a", "exp4b"]);
+}
+
+/// The value at `path` (`controller.payload_mounts[0][1]`) of `doc`.
+fn at<'a>(doc: &'a mut toml::Value, path: &str) -> &'a mut toml::Value {
+    let mut at = doc;
+    for part in path.split('.') {
+        let mut pieces = part.split('[');
+        let name = pieces.next().unwrap();
+        at = at.get_mut(name).unwrap_or_else(|| panic!("{path}: no `{name}`"));
+        for index in pieces {
+            at = at
+                .get_mut(index.trim_end_matches(']').parse::<usize>().unwrap())
+                .unwrap();
+        }
+    }
+    at
+}
+
+/// Whether the key at `path` of `text` holds an integer.
+fn integer(text: &str, path: &str) -> bool {
+    at(&mut toml::from_str(text).unwrap(), path).is_integer()
+}
+
+/// `text` with the value at `path` replaced by `v`, an integer if the key holds one.
+fn with(text: &str, path: &str, v: f64) -> String {
+    let mut doc: toml::Value = toml::from_str(text).unwrap();
+    let value = at(&mut doc, path);
+    *value = if value.is_integer() {
+        toml::Value::Integer(v as i64)
+    } else {
+        toml::Value::Float(v)
+    };
+    toml::to_string(&doc).unwrap()
+}
+
+/// A step off a bound, in its units: a millionth of it, at least a millionth.
+fn step(bound: f64) -> f64 {
+    1e-6 * bound.abs().max(1.0)
+}
+
+#[test]
+fn every_bounded_key_refuses_a_value_just_outside_and_takes_its_bound() {
+    let base = Scenario::parse(EVERY_KEY).unwrap();
+    let rows = base.bounds();
+    assert!(rows.len() > 60, "{} rows", rows.len());
+    let (mut refused, mut taken) = (0, 0);
+    for (key, _, range) in rows {
+        let integer = integer(EVERY_KEY, &key);
+        let unit = |b: f64| if integer { 1.0 } else { step(b) };
+        for (bound, open, out) in [(range.lo, range.lo_open, -1.0), (range.hi, range.hi_open, 1.0)] {
+            // Just outside: the bound itself if it is open, else a step beyond it (an unsigned key cannot
+            // be written below zero).
+            let outside = if open { bound } else { bound + out * unit(bound) };
+            if !(integer && outside < 0.0) {
+                let e = format!(
+                    "{:#}",
+                    Scenario::parse(&with(EVERY_KEY, &key, outside)).unwrap_err()
+                );
+                assert!(
+                    e.contains(&format!("key `{key}`: ")) && e.contains(&range.to_string()),
+                    "{key} = {outside}: {e}"
+                );
+                refused += 1;
+            }
+            // The bound itself (a step inside if it is open) is taken: the file parses, or what refuses it
+            // is a check between keys (a course too long for the shortest `duration_s`).
+            let inside = if open { bound - out * unit(bound) } else { bound };
+            if let Err(e) = Scenario::parse(&with(EVERY_KEY, &key, inside)) {
+                let e = format!("{e:#}");
+                let range_error = e.starts_with(&format!("key `{key}`: ")) && e.contains(" is outside ");
+                assert!(!range_error, "{key} = {inside}: {e}");
+            } else {
+                taken += 1;
+            }
+        }
+    }
+    println!("{refused} values refused, {taken} bounds taken");
+    assert!(taken > 100, "{taken}");
+}
+
+/// The paths of the numbers in `v`, in the errors' spelling.
+fn numbers(v: &toml::Value, path: String, out: &mut Vec<String>) {
+    let join = |k: &str| {
+        if path.is_empty() {
+            k.to_string()
+        } else {
+            format!("{path}.{k}")
+        }
+    };
+    match v {
+        toml::Value::Integer(_) | toml::Value::Float(_) => out.push(path),
+        toml::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .for_each(|(i, x)| numbers(x, format!("{path}[{i}]"), out)),
+        toml::Value::Table(t) => t.iter().for_each(|(k, x)| numbers(x, join(k), out)),
+        _ => {}
+    }
+}
+
+/// The table of ranges covers every number of a scenario but its `seed` (any value is one), defaults
+/// included.
+#[test]
+fn every_number_of_a_scenario_has_a_range() {
+    let s = Scenario::parse(EVERY_KEY).unwrap();
+    let mut paths = Vec::new();
+    numbers(&toml::Value::try_from(&s).unwrap(), String::new(), &mut paths);
+    let rows = s.bounds();
+    let keys: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
+    for path in paths.iter().filter(|p| *p != "seed") {
+        assert!(
+            keys.contains(&path.as_str()),
+            "`{path}` has no range in Scenario::bounds"
+        );
+    }
+    assert_eq!(keys.len() + 1, paths.len(), "{keys:?}");
+}
+
+#[test]
+fn errors_name_the_key_the_value_and_the_range() {
+    let e = format!(
+        "{:#}",
+        Scenario::parse(&with(EVERY_KEY, "controller.max_iter", 1000.0)).unwrap_err()
+    );
+    assert!(
+        e.starts_with("key `controller.max_iter`: 1000 is outside [1, 100] ("),
+        "{e}"
+    );
+    for (key, v) in [
+        ("duration_s", 1e300),
+        ("duration_s", -1.0),
+        ("plant.grf_delay_s", 1e300),
+        ("pushes[0].t1", 1e300),
+    ] {
+        let e = format!("{:#}", Scenario::parse(&with(EVERY_KEY, key, v)).unwrap_err());
+        assert!(e.contains(&format!("key `{key}`")) && e.len() < 300, "{e}");
+    }
+    let e = format!(
+        "{:#}",
+        Scenario::parse(&EVERY_KEY.replace("grf_lag_s = 0.01", "grf_lag_s = nan")).unwrap_err()
+    );
+    assert!(e.contains("key `plant.grf_lag_s`: NaN is outside [0, 1]"), "{e}");
+}
