@@ -93,6 +93,27 @@ FAULT = ("enum", [
     ("JointLimit", struct_(("joint", "usize"), ("q", F64))),
     ("Barrier", struct_(("h", F64))),
     ("Stop", None),
+    ("PlanStale", struct_(("age", F64))),
+    ("Command", struct_(("joint", "usize"), ("defect", ("enum", [
+        ("NonFinite", None),
+        ("Position", struct_(("q_des", F64))),
+        ("Gain", struct_(("gain", F64))),
+        ("Torque", struct_(("tau", F64))),
+    ])))),
+    ("WriteErrors", struct_(("count", "u32"))),
+    ("SolveFailures", struct_(("count", "u32"))),
+    ("Estimator", None),
+    ("Wbc", None),
+    ("WbcFailures", struct_(("count", "u32"))),
+    ("RemoteStop", None),
+    ("FrozenTick", struct_(("age", F64))),
+    ("Tilt", struct_(("angle", F64))),
+    ("TrunkLow", struct_(("height", F64))),
+    ("JointSpeed", struct_(("joint", "usize"), ("dq", F64))),
+    ("MotorTemperature", struct_(("joint", "usize"), ("celsius", "u8"))),
+    ("MotorError", struct_(("joint", "usize"), ("bits", "u32"))),
+    ("MotorLost", struct_(("joint", "usize"), ("count", "u32"))),
+    ("Battery", struct_(("percent", "u8"))),
 ])
 SHAPES = {
     "hello": struct_(("link", "u8"), ("software", arr("u16", 3)), ("horizon", "u8"), ("robots", "u8")),
@@ -113,7 +134,7 @@ SHAPES = {
         ("tau_ff", F64), ("q_des", F64), ("qd_des", F64), ("kp", F64), ("kd", F64)), JOINTS))),
     "fault": struct_(("tick", "u64"), ("robot", ("option", "u8")), ("fault", FAULT)),
 }
-VARINT_BITS = {"u16": 16, "u64": 64, "usize": 64}
+VARINT_BITS = {"u16": 16, "u32": 32, "u64": 64, "usize": 64}
 
 
 class Reject(Exception):

@@ -65,6 +65,21 @@ pub fn low_cmd(commands: &[JointCommand; NUM_JOINTS]) -> LowCmd {
     cmd
 }
 
+/// The joint commands `cmd` carries, back in `f64` (exactly: every `f32` is an `f64`): what the motors
+/// will be told, for the last check before the wire.
+pub fn sent(cmd: &LowCmd) -> [JointCommand; NUM_JOINTS] {
+    core::array::from_fn(|j| {
+        let m = &cmd.motor_cmd[j];
+        JointCommand {
+            tau_ff: f64::from(m.tau),
+            q_des: f64::from(m.q),
+            qd_des: f64::from(m.dq),
+            kp: f64::from(m.kp),
+            kd: f64::from(m.kd),
+        }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,15 +1,19 @@
 //! The runtime's configuration file (TOML): the mission (a scenario file: obstacles, start, goal, payload
 //! model, gait), the runtime's rates and start sequence, the safety limits, and per robot its network
-//! interface, DDS domain, description and gains. Unknown keys are refused; errors name the key.
+//! interface, DDS domain, description and gains. Unknown keys are refused; every number has a range
+//! (the table is [`Config::bounds`]); errors name the key, and the range with its reason.
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, TAU};
 use std::net::Ipv4Addr;
 use std::path::{Path, PathBuf};
+use tandem_core::control::command_check::CommandBounds;
+use tandem_core::control::health::HealthLimits;
 use tandem_core::control::safety::SafetyLimits;
 use tandem_core::math::vec3::V3;
 use tandem_core::wbc::WbcGains;
-use tandem_mission::scenario::{RobotName, Scenario};
+use tandem_mission::scenario::{KeyRange, RobotName, Scenario};
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -42,6 +46,15 @@ pub struct Runtime {
     pub settle_s: f64,
     /// Where the telemetry goes (relative to the working directory), unless `--out` says otherwise.
     pub out: PathBuf,
+    /// The NMPC's solve stops after the iteration that ends past this (ms), inside its 16.7 ms period:
+    /// a late plan is followed as it is, a missing one is not.
+    pub nmpc_budget_ms: f64,
+    /// Failed solves in a row (no plan to trust: a numerical failure, a refused problem) that stop the
+    /// team.
+    pub solve_failures: u32,
+    /// A thread of the runtime (a robot loop, the NMPC, the supervisor itself) silent for longer than
+    /// this (ms) stops the team. Above the ~150 ms a shared machine may freeze a process for.
+    pub stall_limit_ms: f64,
 }
 
 impl Default for Runtime {
@@ -56,6 +69,9 @@ impl Default for Runtime {
             stand_up_kd: 5.0,
             settle_s: 0.5,
             out: PathBuf::from("out/go2"),
+            nmpc_budget_ms: 13.0,
+            solve_failures: 3,
+            stall_limit_ms: 250.0,
         }
     }
 }
@@ -80,6 +96,29 @@ pub struct Safety {
     /// Past this standard deviation of a robot's position (m) the team holds where it is: it stops
     /// walking and stands (an uncertainty the margin cannot honestly cover).
     pub hold_position_std_m: f64,
+    /// A following robot whose newest plan is older than this (ms, from the measurement it was solved
+    /// from) holds a balanced stance; older than `plan_damp_ms`, it damps.
+    pub plan_hold_ms: f64,
+    pub plan_damp_ms: f64,
+    /// Command writes failed in a row that fault.
+    pub write_errors: u32,
+    /// WBC QPs failed in a row that fault.
+    pub wbc_failures: u32,
+    /// The largest joint gains a command may carry (N m/rad, N m s/rad); every command is checked
+    /// before it is sent.
+    pub max_kp: f64,
+    pub max_kd: f64,
+    /// The robots' own sensors ([`tandem_core::control::health`]): the trunk's tilt from upright (rad)
+    /// and height (m, while standing), a joint's speed as a fraction of its rated one, a motor's
+    /// temperature (°C) and its packets lost within a second, the battery's charge (%), how long the
+    /// robot's clock may stand still while its states arrive (ms).
+    pub max_tilt_rad: f64,
+    pub min_trunk_height_m: f64,
+    pub joint_speed_fraction: f64,
+    pub max_motor_temperature_c: u8,
+    pub max_motor_lost_per_s: u32,
+    pub min_battery_percent: u8,
+    pub frozen_tick_ms: f64,
 }
 
 impl Default for Safety {
@@ -93,6 +132,19 @@ impl Default for Safety {
             estimation_margin_m: 0.03,
             margin_sigmas: 3.0,
             hold_position_std_m: 0.1,
+            plan_hold_ms: d.plan_hold_s * 1e3,
+            plan_damp_ms: d.plan_damp_s * 1e3,
+            write_errors: d.write_errors,
+            wbc_failures: d.wbc_failures,
+            max_kp: d.commands.max_kp,
+            max_kd: d.commands.max_kd,
+            max_tilt_rad: d.health.max_tilt_rad,
+            min_trunk_height_m: d.health.min_trunk_height_m,
+            joint_speed_fraction: d.health.joint_speed_fraction,
+            max_motor_temperature_c: d.health.max_motor_temperature_c,
+            max_motor_lost_per_s: d.health.max_motor_lost_per_s,
+            min_battery_percent: d.health.min_battery_percent,
+            frozen_tick_ms: d.health.frozen_tick_s * 1e3,
         }
     }
 }
@@ -104,6 +156,23 @@ impl Safety {
             joint_margin_rad: self.joint_margin_rad,
             breach_depth_m: self.breach_depth_m,
             damping_kd: self.damping_kd,
+            plan_hold_s: self.plan_hold_ms * 1e-3,
+            plan_damp_s: self.plan_damp_ms * 1e-3,
+            write_errors: self.write_errors,
+            wbc_failures: self.wbc_failures,
+            commands: CommandBounds {
+                max_kp: self.max_kp,
+                max_kd: self.max_kd,
+            },
+            health: HealthLimits {
+                max_tilt_rad: self.max_tilt_rad,
+                min_trunk_height_m: self.min_trunk_height_m,
+                joint_speed_fraction: self.joint_speed_fraction,
+                max_motor_temperature_c: self.max_motor_temperature_c,
+                max_motor_lost_per_s: self.max_motor_lost_per_s,
+                min_battery_percent: self.min_battery_percent,
+                frozen_tick_s: self.frozen_tick_ms * 1e-3,
+            },
         }
     }
 }
@@ -233,23 +302,32 @@ impl Gains {
         }
     }
 
-    fn values(&self) -> impl Iterator<Item = (&'static str, f64)> + '_ {
-        let three =
-            |name, v: &Option<[f64; 3]>| v.iter().flatten().map(move |x| (name, *x)).collect::<Vec<_>>();
-        let one = |name, v: &Option<f64>| v.iter().map(move |x| (name, *x)).collect::<Vec<_>>();
-        [
-            three("kp_com", &self.kp_com),
-            three("kd_com", &self.kd_com),
-            three("kp_rot", &self.kp_rot),
-            three("kd_rot", &self.kd_rot),
-            one("kp_swing", &self.kp_swing),
-            one("kd_swing", &self.kd_swing),
-            one("kd_stance", &self.kd_stance),
-            one("kp_swing_joint", &self.kp_swing_joint),
-            one("kd_swing_joint", &self.kd_swing_joint),
-        ]
-        .into_iter()
-        .flatten()
+    /// The given gains, named as the file's keys (`kp_com[2]`).
+    fn values(&self) -> Vec<(String, f64)> {
+        let mut out = Vec::new();
+        for (name, v) in [
+            ("kp_com", &self.kp_com),
+            ("kd_com", &self.kd_com),
+            ("kp_rot", &self.kp_rot),
+            ("kd_rot", &self.kd_rot),
+        ] {
+            out.extend(
+                v.iter()
+                    .flatten()
+                    .enumerate()
+                    .map(|(k, x)| (format!("{name}[{k}]"), *x)),
+            );
+        }
+        for (name, v) in [
+            ("kp_swing", self.kp_swing),
+            ("kd_swing", self.kd_swing),
+            ("kd_stance", self.kd_stance),
+            ("kp_swing_joint", self.kp_swing_joint),
+            ("kd_swing_joint", self.kd_swing_joint),
+        ] {
+            out.extend(v.map(|x| (name.to_string(), x)));
+        }
+        out
     }
 }
 
@@ -289,31 +367,15 @@ impl Config {
         Ok(c)
     }
 
+    /// The checks serde cannot make, naming the key: every key in the range [`Config::bounds`] gives it,
+    /// and the checks between keys and robots.
     fn validate(&self) -> Result<()> {
         if self.robot.len() != 2 {
             bail!("key `robot`: a team is two robots, {} given", self.robot.len());
         }
-        let r = &self.runtime;
-        positive("runtime.wbc_hz", r.wbc_hz)?;
-        if r.wbc_hz < 120.0 {
-            bail!(
-                "key `runtime.wbc_hz`: {} Hz is slower than twice the NMPC's 60 Hz",
-                r.wbc_hz
-            );
+        for (key, v, range) in self.bounds() {
+            range.check(&key, v)?;
         }
-        positive("runtime.connect_timeout_s", r.connect_timeout_s)?;
-        non_negative("runtime.stand_up_s", r.stand_up_s)?;
-        non_negative("runtime.stand_up_kp", r.stand_up_kp)?;
-        non_negative("runtime.stand_up_kd", r.stand_up_kd)?;
-        non_negative("runtime.settle_s", r.settle_s)?;
-        let s = &self.safety;
-        positive("safety.stale_ms", s.stale_ms)?;
-        non_negative("safety.joint_margin_rad", s.joint_margin_rad)?;
-        non_negative("safety.breach_depth_m", s.breach_depth_m)?;
-        positive("safety.damping_kd", s.damping_kd)?;
-        non_negative("safety.estimation_margin_m", s.estimation_margin_m)?;
-        non_negative("safety.margin_sigmas", s.margin_sigmas)?;
-        positive("safety.hold_position_std_m", s.hold_position_std_m)?;
         if self.robot[0].domain == self.robot[1].domain && self.robot[0].interface == self.robot[1].interface
         {
             bail!(
@@ -323,80 +385,255 @@ impl Config {
             );
         }
         for (i, robot) in self.robot.iter().enumerate() {
-            if robot.domain > 232 {
-                bail!(
-                    "key `robot[{i}].domain`: {} is above DDS's largest domain id 232",
-                    robot.domain
-                );
-            }
-            if let Some(r) = robot.rolling_radius_m {
-                non_negative(&format!("robot[{i}].rolling_radius_m"), r)?;
-            }
-            if let Some(t) = robot.touchdown_settle_s {
-                non_negative(&format!("robot[{i}].touchdown_settle_s"), t)?;
-            }
-            if !robot.contact_force.is_finite() {
-                bail!(
-                    "key `robot[{i}].contact_force`: must be a number, is {}",
-                    robot.contact_force
-                );
-            }
             if let Some(pose) = &robot.pose {
-                pose.validate(&format!("robot[{i}].pose"))?;
+                let key = format!("robot[{i}].pose");
+                if pose.topic.is_empty() {
+                    bail!("key `{key}.topic`: must name a DDS topic");
+                }
+                if pose.kind == PoseKind::PoseStamped && pose.position_std_m.is_none() {
+                    bail!(
+                        "key `{key}.position_std_m`: a pose_stamped source has no covariance: give its accuracy"
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Every numeric key of the configuration, with its value and the range it must lie in: the table of
+    /// ranges ([`Config::validate`] checks them in this order; absent optional keys are left out). A range
+    /// may depend on a key listed before it: the stand-up's and the WBC's joint gains and the damping
+    /// gain on `safety.max_kp` and `max_kd` (every command is checked against those before it is sent, so
+    /// a configuration whose own commands would fail that check is refused), `safety.plan_damp_ms` on
+    /// `plan_hold_ms`.
+    pub fn bounds(&self) -> Vec<(String, f64, KeyRange)> {
+        use KeyRange as R;
+        let mut rows: Vec<(String, f64, KeyRange)> = Vec::new();
+        let mut one = |key: &str, v: f64, r: KeyRange| rows.push((key.to_string(), v, r));
+        let s = &self.safety;
+        let kp = R::closed(
+            0.0,
+            s.max_kp,
+            "N m/rad, at most `safety.max_kp`: every command is checked against it",
+        );
+        let kd = R::closed(
+            0.0,
+            s.max_kd,
+            "N m s/rad, at most `safety.max_kd`: every command is checked against it",
+        );
+        one("safety.max_kp", s.max_kp, R::above(0.0, 500.0, "N m/rad"));
+        one("safety.max_kd", s.max_kd, R::above(0.0, 50.0, "N m s/rad"));
+        let r = &self.runtime;
+        one(
+            "runtime.wbc_hz",
+            r.wbc_hz,
+            R::closed(
+                120.0,
+                1000.0,
+                "Hz: at least twice the NMPC's 60 Hz, at most the Go2's 1 kHz",
+            ),
+        );
+        one(
+            "runtime.connect_timeout_s",
+            r.connect_timeout_s,
+            R::above(0.0, 60.0, "s"),
+        );
+        one("runtime.stand_up_s", r.stand_up_s, R::closed(0.0, 10.0, "s"));
+        one("runtime.stand_up_kp", r.stand_up_kp, kp);
+        one("runtime.stand_up_kd", r.stand_up_kd, kd);
+        one("runtime.settle_s", r.settle_s, R::closed(0.0, 10.0, "s"));
+        one(
+            "runtime.nmpc_budget_ms",
+            r.nmpc_budget_ms,
+            R::closed(1.0, 16.6, "inside the NMPC's 16.7 ms period"),
+        );
+        one(
+            "runtime.solve_failures",
+            r.solve_failures.into(),
+            R::closed(1.0, 60.0, "solves in a row: at most a second of the NMPC's"),
+        );
+        one(
+            "runtime.stall_limit_ms",
+            r.stall_limit_ms,
+            R::closed(
+                25.0,
+                2000.0,
+                "ms: above the loops' 20 ms stall report, below a standing robot's patience",
+            ),
+        );
+        one(
+            "safety.stale_ms",
+            s.stale_ms,
+            R::closed(
+                1.0,
+                500.0,
+                "ms: older is no longer the robot's state (a simulator on a shared machine needs 400)",
+            ),
+        );
+        one(
+            "safety.joint_margin_rad",
+            s.joint_margin_rad,
+            R::closed(0.0, 0.5, "rad"),
+        );
+        one(
+            "safety.breach_depth_m",
+            s.breach_depth_m,
+            R::closed(0.0, 0.5, "m"),
+        );
+        one(
+            "safety.damping_kd",
+            s.damping_kd,
+            R::above(
+                0.0,
+                s.max_kd,
+                "N m s/rad, at most `safety.max_kd`: the damping command is checked too",
+            ),
+        );
+        one(
+            "safety.estimation_margin_m",
+            s.estimation_margin_m,
+            R::closed(0.0, 0.5, "m"),
+        );
+        one(
+            "safety.margin_sigmas",
+            s.margin_sigmas,
+            R::closed(0.0, 10.0, "standard deviations"),
+        );
+        one(
+            "safety.hold_position_std_m",
+            s.hold_position_std_m,
+            R::above(0.0, 1.0, "m"),
+        );
+        one(
+            "safety.plan_hold_ms",
+            s.plan_hold_ms,
+            R::closed(
+                1e3 / 60.0,
+                5000.0,
+                "ms: at least one NMPC period (plans are up to 1.5 periods old when followed)",
+            ),
+        );
+        one(
+            "safety.plan_damp_ms",
+            s.plan_damp_ms,
+            R::closed(
+                s.plan_hold_ms,
+                5000.0,
+                "ms, from `safety.plan_hold_ms`: a robot holds before it damps",
+            ),
+        );
+        one(
+            "safety.write_errors",
+            s.write_errors.into(),
+            R::closed(1.0, 500.0, "writes in a row: at most a second at 500 Hz"),
+        );
+        one(
+            "safety.wbc_failures",
+            s.wbc_failures.into(),
+            R::closed(1.0, 500.0, "QPs in a row: at most a second at 500 Hz"),
+        );
+        one(
+            "safety.max_tilt_rad",
+            s.max_tilt_rad,
+            R::closed(
+                0.1,
+                1.5,
+                "rad from upright: a trot tilts a few degrees, a fall past 90°",
+            ),
+        );
+        one(
+            "safety.min_trunk_height_m",
+            s.min_trunk_height_m,
+            R::closed(0.0, 0.5, "m: a Go2 stands at about 0.3 m"),
+        );
+        one(
+            "safety.joint_speed_fraction",
+            s.joint_speed_fraction,
+            R::above(0.0, 2.0, "of a joint's rated speed"),
+        );
+        one(
+            "safety.max_motor_temperature_c",
+            s.max_motor_temperature_c.into(),
+            R::closed(20.0, 120.0, "°C"),
+        );
+        one(
+            "safety.max_motor_lost_per_s",
+            s.max_motor_lost_per_s.into(),
+            R::closed(0.0, 1000.0, "packets a second"),
+        );
+        one(
+            "safety.min_battery_percent",
+            s.min_battery_percent.into(),
+            R::closed(0.0, 100.0, "%"),
+        );
+        one(
+            "safety.frozen_tick_ms",
+            s.frozen_tick_ms,
+            R::closed(1.0, 500.0, "ms, as `safety.stale_ms`"),
+        );
+        for (i, robot) in self.robot.iter().enumerate() {
+            let key = |name: &str| format!("robot[{i}].{name}");
+            one(
+                &key("domain"),
+                robot.domain.into(),
+                R::closed(0.0, 232.0, "DDS's largest domain id is 232"),
+            );
+            one(
+                &key("contact_force"),
+                robot.contact_force,
+                R::closed(0.0, 2000.0, "the foot sensor's units: N from `tandem-sim bridge`"),
+            );
+            if let Some(v) = robot.rolling_radius_m {
+                one(
+                    &key("rolling_radius_m"),
+                    v,
+                    R::closed(0.0, 0.1, "m: a Go2's foot is 0.022 m in radius"),
+                );
+            }
+            if let Some(v) = robot.touchdown_settle_s {
+                one(&key("touchdown_settle_s"), v, R::closed(0.0, 0.5, "s"));
+            }
+            if let Some(p) = &robot.pose {
+                let world = R::within(1e3, "m: a mission's world");
+                for (k, v) in p.frame_origin_m.iter().enumerate() {
+                    one(&key(&format!("pose.frame_origin_m[{k}]")), *v, world);
+                }
+                one(
+                    &key("pose.frame_yaw_rad"),
+                    p.frame_yaw_rad,
+                    R::within(TAU, "rad: a turn either way"),
+                );
+                for (k, v) in p.tracked_point_m.iter().enumerate() {
+                    one(
+                        &key(&format!("pose.tracked_point_m[{k}]")),
+                        *v,
+                        R::within(1.0, "m, base frame: a point on the robot"),
+                    );
+                }
+                if let Some(v) = p.position_std_m {
+                    one(&key("pose.position_std_m"), v, R::above(0.0, 10.0, "m"));
+                }
+                if let Some(v) = p.heading_std_rad {
+                    one(
+                        &key("pose.heading_std_rad"),
+                        v,
+                        R::above(0.0, PI, "rad: half a turn"),
+                    );
+                }
+                one(&key("pose.timeout_s"), p.timeout_s, R::above(0.0, 10.0, "s"));
             }
             for (name, v) in robot.gains.values() {
-                non_negative(&format!("robot[{i}].gains.{name}"), v)?;
+                let range = match name.as_str() {
+                    // Joint gains the WBC sends as they are.
+                    "kp_swing_joint" => kp,
+                    "kd_swing_joint" | "kd_stance" => kd,
+                    _ => R::closed(0.0, 1e4, "task-space gain"),
+                };
+                one(&key(&format!("gains.{name}")), v, range);
             }
         }
-        Ok(())
+        rows
     }
-}
-
-impl PoseSource {
-    fn validate(&self, key: &str) -> Result<()> {
-        if self.topic.is_empty() {
-            bail!("key `{key}.topic`: must name a DDS topic");
-        }
-        for (name, v) in [
-            ("frame_origin_m", self.frame_origin_m),
-            ("tracked_point_m", self.tracked_point_m),
-        ] {
-            if !v.iter().all(|x| x.is_finite()) {
-                bail!("key `{key}.{name}`: must be three numbers, is {v:?}");
-            }
-        }
-        if !self.frame_yaw_rad.is_finite() {
-            bail!(
-                "key `{key}.frame_yaw_rad`: must be a number, is {}",
-                self.frame_yaw_rad
-            );
-        }
-        if let Some(v) = self.position_std_m {
-            positive(&format!("{key}.position_std_m"), v)?;
-        }
-        if let Some(v) = self.heading_std_rad {
-            positive(&format!("{key}.heading_std_rad"), v)?;
-        }
-        if self.kind == PoseKind::PoseStamped && self.position_std_m.is_none() {
-            bail!("key `{key}.position_std_m`: a pose_stamped source has no covariance: give its accuracy");
-        }
-        positive(&format!("{key}.timeout_s"), self.timeout_s)?;
-        Ok(())
-    }
-}
-
-fn positive(key: &str, v: f64) -> Result<()> {
-    if !(v.is_finite() && v > 0.0) {
-        bail!("key `{key}`: must be a positive number, is {v}");
-    }
-    Ok(())
-}
-
-fn non_negative(key: &str, v: f64) -> Result<()> {
-    if !(v.is_finite() && v >= 0.0) {
-        bail!("key `{key}`: must be a non-negative number, is {v}");
-    }
-    Ok(())
 }
 
 /// The IPv4 address of network interface `name` (what rustdds is restricted to).
@@ -498,6 +735,201 @@ kp_com = [100.0, 100.0, 200.0]
             let e = format!("{:#}", Config::parse(&text).unwrap_err());
             assert!(e.contains(key), "{key}: {e}");
         }
+    }
+
+    /// Both configurations shipped in `host-linux/config/` load, with their scenarios.
+    #[test]
+    fn shipped_configurations_load() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+        for name in ["go2-pair.toml", "sim.toml"] {
+            let loaded = Config::load(&dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            assert_eq!(loaded.scenario.name, "exp1", "{name}");
+        }
+    }
+
+    /// Every key a configuration has, the optional ones included. The joint gains are zero and
+    /// `damping_kd` tiny so that `safety.max_kp` and `max_kd` can take their smallest values.
+    const EVERY_KEY: &str = r#"
+scenario = "exp1.toml"
+[runtime]
+wbc_hz = 500.0
+stand_up_kp = 0.0
+stand_up_kd = 0.0
+[safety]
+damping_kd = 1e-6
+plan_damp_ms = 5000.0
+[[robot]]
+name = "robot1"
+interface = "lo"
+domain = 1
+contact_force = 20.0
+rolling_radius_m = 0.022
+touchdown_settle_s = 0.12
+[robot.pose]
+topic = "rt/pose"
+kind = "pose_stamped"
+frame_origin_m = [1.0, 2.0, 0.0]
+frame_yaw_rad = 0.5
+tracked_point_m = [0.2, 0.0, 0.1]
+position_std_m = 0.01
+heading_std_rad = 0.02
+timeout_s = 0.5
+[robot.gains]
+kp_com = [100.0, 100.0, 200.0]
+kd_com = [20.0, 20.0, 30.0]
+kp_rot = [300.0, 300.0, 200.0]
+kd_rot = [30.0, 30.0, 22.5]
+kp_swing = 400.0
+kd_swing = 40.0
+kd_stance = 0.0
+kp_swing_joint = 0.0
+kd_swing_joint = 0.0
+[[robot]]
+name = "robot2"
+interface = "lo"
+domain = 2
+"#;
+
+    /// `EVERY_KEY` with every default written out: robot 2 copies robot 1's optional keys.
+    fn every_key() -> toml::Value {
+        let mut doc = toml::Value::try_from(Config::parse(EVERY_KEY).unwrap()).unwrap();
+        let robots = doc["robot"].as_array_mut().unwrap();
+        let mut second = robots[0].clone();
+        second["name"] = "robot2".into();
+        second["domain"] = 2.into();
+        robots[1] = second;
+        doc
+    }
+
+    /// The value at `path` (`robot[1].gains.kp_com[2]`) of `doc`.
+    fn at<'a>(doc: &'a mut toml::Value, path: &str) -> &'a mut toml::Value {
+        let mut at = doc;
+        for part in path.split('.') {
+            let mut pieces = part.split('[');
+            let name = pieces.next().unwrap();
+            at = at.get_mut(name).unwrap_or_else(|| panic!("{path}: no `{name}`"));
+            for index in pieces {
+                at = at
+                    .get_mut(index.trim_end_matches(']').parse::<usize>().unwrap())
+                    .unwrap();
+            }
+        }
+        at
+    }
+
+    /// The paths of the numbers in `v`, in the errors' spelling.
+    fn numbers(v: &toml::Value, path: String, out: &mut Vec<String>) {
+        let join = |k: &str| {
+            if path.is_empty() {
+                k.to_string()
+            } else {
+                format!("{path}.{k}")
+            }
+        };
+        match v {
+            toml::Value::Integer(_) | toml::Value::Float(_) => out.push(path),
+            toml::Value::Array(a) => a
+                .iter()
+                .enumerate()
+                .for_each(|(i, x)| numbers(x, format!("{path}[{i}]"), out)),
+            toml::Value::Table(t) => t.iter().for_each(|(k, x)| numbers(x, join(k), out)),
+            _ => {}
+        }
+    }
+
+    /// `doc` with the value at `path` replaced by `v` (an integer if the key holds one), parsed.
+    fn parse_with(doc: &toml::Value, path: &str, v: f64) -> Result<Config> {
+        let mut doc = doc.clone();
+        let value = at(&mut doc, path);
+        *value = if value.is_integer() {
+            toml::Value::Integer(v as i64)
+        } else {
+            toml::Value::Float(v)
+        };
+        Config::parse(&toml::to_string(&doc).unwrap())
+    }
+
+    /// The table of ranges covers every number of a configuration, and each range is enforced: a value
+    /// just outside is refused, naming the key and the range; the bound itself is taken.
+    #[test]
+    fn every_key_is_bounded_and_its_range_enforced() {
+        let doc = every_key();
+        let config = Config::parse(&toml::to_string(&doc).unwrap()).unwrap();
+        let rows = config.bounds();
+        let mut paths = Vec::new();
+        numbers(&doc, String::new(), &mut paths);
+        let keys: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
+        for path in &paths {
+            assert!(
+                keys.contains(&path.as_str()),
+                "`{path}` has no range in Config::bounds"
+            );
+        }
+        assert_eq!(keys.len(), paths.len(), "{keys:?}");
+        let step = |b: f64| 1e-6 * b.abs().max(1.0);
+        let mut refused = 0;
+        for (key, _, range) in rows {
+            let integer = at(&mut doc.clone(), &key).is_integer();
+            let unit = |b: f64| if integer { 1.0 } else { step(b) };
+            for (bound, open, out) in [(range.lo, range.lo_open, -1.0), (range.hi, range.hi_open, 1.0)] {
+                let outside = if open { bound } else { bound + out * unit(bound) };
+                // An unsigned key cannot be written below zero: serde refuses it.
+                if !(integer && outside < 0.0) {
+                    let e = format!("{:#}", parse_with(&doc, &key, outside).unwrap_err());
+                    assert!(
+                        e.starts_with(&format!("key `{key}`: ")) && e.contains(&format!("outside {range}")),
+                        "{key} = {outside}: {e}"
+                    );
+                    refused += 1;
+                }
+                let inside = if open { bound - out * unit(bound) } else { bound };
+                if let Err(e) = parse_with(&doc, &key, inside) {
+                    panic!("{key} = {inside}: {e:#}");
+                }
+            }
+        }
+        assert!(refused > 100, "{refused}");
+    }
+
+    /// A timeout that `Duration` arithmetic could not hold (huge, negative, not a number) is refused with
+    /// the key, not a panic.
+    #[test]
+    fn huge_and_negative_timeouts_are_refused() {
+        let doc = every_key();
+        for key in [
+            "runtime.connect_timeout_s",
+            "runtime.stand_up_s",
+            "runtime.settle_s",
+            "runtime.nmpc_budget_ms",
+            "runtime.stall_limit_ms",
+            "safety.stale_ms",
+            "safety.plan_hold_ms",
+            "safety.plan_damp_ms",
+            "robot[0].touchdown_settle_s",
+            "robot[1].pose.timeout_s",
+        ] {
+            for v in [1e300, -1.0, f64::INFINITY, f64::NAN] {
+                let e = format!("{:#}", parse_with(&doc, key, v).unwrap_err());
+                assert!(
+                    e.starts_with(&format!("key `{key}`: ")) && e.contains(" is outside "),
+                    "{e}"
+                );
+                assert!(e.len() < 200, "{e}");
+            }
+        }
+        let e = format!(
+            "{:#}",
+            parse_with(&doc, "runtime.nmpc_budget_ms", 20.0).unwrap_err()
+        );
+        assert_eq!(
+            e,
+            "key `runtime.nmpc_budget_ms`: 20 is outside [1, 16.6] (inside the NMPC's 16.7 ms period)"
+        );
+        let e = format!(
+            "{:#}",
+            parse_with(&doc, "runtime.connect_timeout_s", 1e300).unwrap_err()
+        );
+        assert_eq!(e, "key `runtime.connect_timeout_s`: 1e300 is outside (0, 60] (s)");
     }
 
     #[test]

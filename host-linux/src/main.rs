@@ -50,6 +50,10 @@ enum Command {
         /// Stop (damping) after this many seconds; default: run until stopped.
         #[arg(long)]
         duration: Option<f64>,
+        /// Tests only: inject a fault into one of the runtime's threads, THREAD:WHAT[=S]@T (see
+        /// tandem_linux::inject). Never on robots.
+        #[arg(long, hide = true, value_name = "THREAD:WHAT[=S]@T")]
+        inject: Option<tandem_linux::inject::Injection>,
     },
 }
 
@@ -129,6 +133,7 @@ fn main() -> ExitCode {
             config,
             out,
             duration,
+            inject,
         } => {
             if duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
                 eprintln!("tandem-go2: --duration must be a positive number of seconds");
@@ -136,7 +141,7 @@ fn main() -> ExitCode {
             }
             let result = tandem_linux::config::Config::load(&config).and_then(|loaded| {
                 let out = out.unwrap_or_else(|| loaded.config.runtime.out.clone());
-                let summary = tandem_linux::runtime::run(&loaded, &out, duration)?;
+                let summary = tandem_linux::runtime::run(&loaded, &out, duration, inject)?;
                 println!("{}", serde_json::to_string_pretty(&summary)?);
                 Ok(())
             });

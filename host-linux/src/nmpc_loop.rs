@@ -1,7 +1,8 @@
 //! The NMPC's loop (its own thread, 60 Hz): once both robots stand, every tick it takes their latest SRB
 //! estimates, reconstructs the payload's state from them (as the paper does), solves the NMPC warm-started
-//! from its last plan, and hands each robot's share of the plan to its loop through a triple buffer. A
-//! failed solve holds the last good GRFs and restarts cold. It also publishes the barrier values of the
+//! from its last plan under a time budget inside its period, and hands each robot's share of the plan to
+//! its loop through a triple buffer. A failed solve holds the last good GRFs and restarts cold; a run of
+//! them ([`NmpcLoop::max_failures`]) stops the team. It also publishes the barrier values of the
 //! estimated bodies for the robots' monitors.
 //!
 //! The barrier distance its rows keep grows with the estimates' uncertainty: `d = d_base + k σ`, `σ` the
@@ -17,6 +18,7 @@ use std::time::{Duration, Instant};
 use tandem_core::control::follow::{hold_grfs, RobotPlan};
 use tandem_core::control::planner::Planner;
 use tandem_core::control::reconstruct::payload_state;
+use tandem_core::control::safety::Fault;
 use tandem_core::math::vec3::V3;
 use tandem_core::model::barrier::{min_h_body, CbfParams};
 use tandem_core::model::problem::ModelParams;
@@ -25,7 +27,10 @@ use tandem_core::model::team::{state_offset, BODIES, LEGS, NX, PAYLOAD, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Options, Start};
 
 use crate::clock::Ticker;
+use crate::inject::{Acted, Fuse, Injected};
 use crate::robot_loop::{Estimate, Shared};
+use crate::stop::Reason;
+use crate::supervisor::NMPC;
 use crate::telemetry::{EventKind, NmpcRecord, Record, Sink};
 
 /// How the barrier distance follows the estimates' uncertainty.
@@ -58,17 +63,25 @@ pub struct NmpcLoop {
     pub sink: Sink,
     pub estimates: [triple_buffer::Output<Estimate>; ROBOTS],
     pub plans: [triple_buffer::Input<Option<RobotPlan>>; ROBOTS],
+    /// A solve stops after the iteration that ends past this.
+    pub budget: Duration,
+    /// Failed solves in a row that stop the team.
+    pub max_failures: u32,
+    /// A test's injected fault in this loop, if any ([`crate::inject`]).
+    pub fuse: Fuse,
 }
 
 impl NmpcLoop {
     /// Waits for both robots to stand, then plans until the team stops.
-    pub fn run(mut self) {
+    pub fn run(&mut self) -> anyhow::Result<()> {
         while !self.shared.ready.iter().all(|r| r.load(Ordering::Relaxed)) {
             if self.shared.stop.reason().is_some() || self.shared.exit.load(Ordering::Relaxed) {
-                return;
+                return Ok(());
             }
+            self.shared.beats.beat(NMPC);
             std::thread::sleep(Duration::from_millis(2));
         }
+        let mut failures = 0;
         let mut solver = Box::new(Nmpc::new(self.options));
         let mut ticker = Ticker::new(Duration::from_secs_f64(self.model.team.ts));
         let mut grf = [[V3::zeros(); LEGS]; ROBOTS];
@@ -82,6 +95,13 @@ impl NmpcLoop {
         );
         while self.shared.stop.reason().is_none() && !self.shared.exit.load(Ordering::Relaxed) {
             let wake = ticker.wait();
+            self.shared.beats.beat(NMPC);
+            let fail_solve = match self.fuse.act(ticker.time()) {
+                Acted::Error => anyhow::bail!("injected error at {} s", ticker.time()),
+                Acted::Return => return Ok(()),
+                Acted::Own(Injected::FailSolves) => true,
+                Acted::Own(_) | Acted::Nothing => false,
+            };
             // The gait's tick: the plans' count, so that a late tick shifts the schedule, not skips it.
             let tick = ticker.tick() - 1;
             if wake.stalled {
@@ -113,7 +133,10 @@ impl NmpcLoop {
             if lost && !was_holding {
                 self.planner.hold(tick, &x);
             }
-            let problem = self.planner.problem(tick, &x);
+            let mut problem = self.planner.problem(tick, &x);
+            if fail_solve {
+                problem.x0[0] = f64::NAN;
+            }
             if !was_holding && self.planner.holding_since().is_some() {
                 let (reason, value) = if lost {
                     ("position_uncertainty", position_std)
@@ -124,10 +147,18 @@ impl NmpcLoop {
                     .event(None, ticker.time(), EventKind::Hold { reason, value });
             }
             let t0 = Instant::now();
-            let info = solver.solve(&problem, if cold { Start::Cold } else { Start::Shifted });
+            let start = if cold { Start::Cold } else { Start::Shifted };
+            let info = solver.solve_until(&problem, start, &mut || t0.elapsed() >= self.budget);
             let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
             let plan = solver.trajectory();
             cold = hold_grfs(info.status.outcome(), &plan, &mut grf);
+            failures = if cold { failures + 1 } else { 0 };
+            if failures >= self.max_failures {
+                let fault = Fault::SolveFailures { count: failures };
+                self.sink
+                    .event(None, ticker.time(), EventKind::Fault { fault: fault.into() });
+                self.shared.stop.request(Reason::NmpcFault);
+            }
             for i in 0..ROBOTS {
                 self.plans[i].write(Some(RobotPlan::from_nmpc(
                     i,
@@ -166,5 +197,6 @@ impl NmpcLoop {
                 min_h,
             }));
         }
+        Ok(())
     }
 }

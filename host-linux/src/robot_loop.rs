@@ -13,22 +13,27 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use tandem_core::control::command_check::check_commands;
 use tandem_core::control::estimator::{BodyState, EstimatorParams, SrbEstimator};
 use tandem_core::control::follow::{PlanFollower, RobotPlan};
+use tandem_core::control::health::{HealthMonitor, Reading};
 use tandem_core::control::safety::{
-    damping_command, Fault, Observation, RobotMonitor, SafetyLimits, StandUp,
+    damping_command, Fault, Observation, PlanUse, RobotMonitor, SafetyLimits, StandUp,
 };
 use tandem_core::math::vec3::V3;
 use tandem_core::model::team::{LEGS as FEET, ROBOTS};
 use tandem_core::robot::{RobotDescription, NUM_JOINTS};
+use tandem_core::wbc::dense_qp::QpStatus;
 use tandem_core::wbc::{JointCommand, Wbc, WbcTargets};
-use tandem_core::wire::go2::LowState;
+use tandem_core::wire::go2::{LowState, Remote};
 use tandem_dds::ControllerLink;
 
 use crate::clock::Ticker;
-use crate::command::{limited, low_cmd, measurement};
+use crate::command::{limited, low_cmd, measurement, sent};
+use crate::inject::{Acted, Fuse, Injected};
 use crate::pose::PoseInput;
 use crate::stop::{Reason, Stop};
+use crate::supervisor::Heartbeats;
 use crate::telemetry::{EventKind, Phase, Record, Sink, WbcRecord};
 
 /// A robot's SRB estimate at its loop's time `t`, with the standard deviation of its horizontal position
@@ -56,6 +61,8 @@ pub struct Shared {
     pub exit: AtomicBool,
     /// Smallest barrier value (m, `f64` bits; NaN unknown) of robot `i` and the payload, from the NMPC.
     pub min_h: [AtomicU64; ROBOTS],
+    /// The watched threads' heartbeats, for the supervisor.
+    pub beats: Heartbeats,
 }
 
 impl Shared {
@@ -66,6 +73,7 @@ impl Shared {
             ready: core::array::from_fn(|_| AtomicBool::new(false)),
             exit: AtomicBool::new(false),
             min_h: core::array::from_fn(|_| nan()),
+            beats: Heartbeats::default(),
         }
     }
 }
@@ -107,6 +115,8 @@ pub struct RobotLoop {
     pub sink: Sink,
     pub estimates: triple_buffer::Input<Estimate>,
     pub plans: triple_buffer::Output<Option<RobotPlan>>,
+    /// A test's injected fault in this loop, if any ([`crate::inject`]).
+    pub fuse: Fuse,
 }
 
 /// The loop's changing state.
@@ -121,11 +131,19 @@ struct Run {
     qp_iterations: usize,
     /// The whole-body state of the last estimate (the WBC's frame).
     body: Option<BodyState>,
+    /// Following: what the plan's age allows ([`SafetyLimits::plan_use`]), and that age (s).
+    plan_use: PlanUse,
+    plan_age: Option<f64>,
+    /// WBC QPs that failed in a row.
+    wbc_failures: u32,
+    /// Command writes that failed in a row, and in all.
+    write_failures: u32,
+    write_errors: u64,
 }
 
 impl RobotLoop {
     /// Runs until the team's exit flag.
-    pub fn run(mut self) -> anyhow::Result<()> {
+    pub fn run(&mut self) -> anyhow::Result<()> {
         let params = EstimatorParams {
             rolling_radius: self.rolling_radius,
             touchdown_settle: self.touchdown_settle,
@@ -134,6 +152,7 @@ impl RobotLoop {
         let mut estimator = SrbEstimator::new(&self.desc, self.gravity, params)
             .map_err(|e| anyhow::anyhow!("estimator: {e:?}"))?;
         let mut monitor = RobotMonitor::new(&self.desc, self.limits);
+        let mut health = HealthMonitor::new(&self.desc, self.limits.health);
         let torque_limit: [f64; NUM_JOINTS] = core::array::from_fn(|j| self.wbc.torque_limit(j));
         let dt = self.period.as_secs_f64();
         let mut ticker = Ticker::new(self.period);
@@ -147,11 +166,23 @@ impl RobotLoop {
             commands: damping_command(self.limits.damping_kd),
             qp_iterations: 0,
             body: None,
+            plan_use: PlanUse::Follow,
+            plan_age: None,
+            wbc_failures: 0,
+            write_failures: 0,
+            write_errors: 0,
         };
         let i = self.index;
         while !self.shared.exit.load(Ordering::Relaxed) {
             let wake = ticker.wait();
             let (tick, t) = (ticker.tick(), ticker.time());
+            self.shared.beats.beat(i);
+            let nan_torque = match self.fuse.act(t) {
+                Acted::Error => anyhow::bail!("injected error at {t} s"),
+                Acted::Return => return Ok(()),
+                Acted::Own(Injected::NanTorque) => true,
+                Acted::Own(_) | Acted::Nothing => false,
+            };
             if wake.stalled {
                 self.sink.event(
                     Some(i),
@@ -185,8 +216,8 @@ impl RobotLoop {
                     }
                 }
             }
-            let scheduled = match (run.phase, self.plans.read()) {
-                (Phase::Follow, Some(plan)) => plan.contact_at(t),
+            let scheduled = match (run.phase, run.plan_use, self.plans.read()) {
+                (Phase::Follow, PlanUse::Follow, Some(plan)) => plan.contact_at(t),
                 _ => [true; 4],
             };
             // Leg odometry trusts a foot only while the gait has it down and its force sensor agrees: a foot
@@ -195,13 +226,14 @@ impl RobotLoop {
                 core::array::from_fn(|l| scheduled[l] && f64::from(s.foot_force[l]) > self.contact_force)
             };
             let mut estimator_fault = None;
+            let mut health_fault = None;
             if let Some(s) = newest {
                 if run.last.is_none() {
                     self.sink.event(Some(i), t, EventKind::FirstState);
                     // The odometry starts where the mission says the robot stands; the IMU gives the
                     // orientation from the first update on.
                     if estimator.reset(&self.start).is_err() {
-                        estimator_fault = Some(Fault::NonFinite);
+                        estimator_fault = Some(Fault::Estimator);
                     }
                     let q = joints(&s);
                     let mut stand = StandUp::to_home(&self.desc, q, self.sequence.stand_up_s);
@@ -230,13 +262,17 @@ impl RobotLoop {
                                 });
                                 run.body = Some(body);
                             }
-                            Err(_) => estimator_fault = Some(Fault::NonFinite),
+                            Err(_) => estimator_fault = Some(Fault::Estimator),
                         }
                     }
-                    Err(_) => estimator_fault = Some(Fault::NonFinite),
+                    Err(_) => estimator_fault = Some(Fault::Estimator),
                 }
                 run.estimated_at = tick;
                 run.last = Some((s, tick));
+                // The trunk's height is kept once the robot stands.
+                let standing = matches!(run.phase, Phase::Settle | Phase::Follow);
+                let height = standing.then(|| estimator.state()[2]);
+                health_fault = health.check(&reading(&s, t, height));
             }
 
             // Safety.
@@ -263,12 +299,13 @@ impl RobotLoop {
             if !finite {
                 monitor.trip(Fault::NonFinite);
             }
-            if let Some(f) = estimator_fault {
+            if let Some(f) = estimator_fault.or(health_fault) {
                 monitor.trip(f);
             }
             if self.shared.stop.reason().is_some() {
                 monitor.trip(Fault::Stop);
             }
+            self.judge_plan(&mut run, &mut monitor, t);
             self.report_fault(before, &monitor, &mut run, t);
 
             // Commands.
@@ -289,23 +326,92 @@ impl RobotLoop {
                 }
                 Phase::Settle | Phase::Follow => match self.whole_body(&mut run, t) {
                     Ok(c) => c,
-                    Err(()) => {
+                    Err(fault) => {
                         let before = monitor.fault();
-                        monitor.trip(Fault::NonFinite);
+                        monitor.trip(fault);
                         self.report_fault(before, &monitor, &mut run, t);
                         damping_command(self.limits.damping_kd)
                     }
                 },
             };
-            let commands: [JointCommand; NUM_JOINTS] =
+            if nan_torque {
+                run.commands[0].tau_ff = f64::NAN;
+            }
+            let limited: [JointCommand; NUM_JOINTS] =
                 core::array::from_fn(|j| limited(&run.commands[j], q[j], dq[j], torque_limit[j]));
-            run.commands = commands;
-            // A failed write is a lost command, as a lost packet would be; the robot's own watchdog and
-            // the state's staleness cover a link that is gone.
-            let _ = self.link.write(low_cmd(&commands));
+            // The last line before the wire: what is checked is what goes out, in the wire's precision.
+            let mut cmd = low_cmd(&limited);
+            let bounds = &self.limits.commands;
+            if let Some((joint, defect)) =
+                check_commands(&sent(&cmd), &self.desc, bounds, &torque_limit, &q, &dq)
+            {
+                let before = monitor.fault();
+                monitor.trip(Fault::Command { joint, defect });
+                self.report_fault(before, &monitor, &mut run, t);
+                cmd = low_cmd(&damping_command(self.limits.damping_kd));
+            }
+            run.commands = sent(&cmd);
+            // A failed write is a lost command, as a lost packet would be: counted, and a run of them is a
+            // fault (the robot's own watchdog would otherwise be the only one to notice).
+            match self.link.write(cmd) {
+                Ok(()) => run.write_failures = 0,
+                Err(_) => {
+                    run.write_failures += 1;
+                    run.write_errors += 1;
+                    if run.write_failures >= self.limits.write_errors {
+                        let before = monitor.fault();
+                        monitor.trip(Fault::WriteErrors {
+                            count: run.write_failures,
+                        });
+                        self.report_fault(before, &monitor, &mut run, t);
+                    }
+                }
+            }
             self.record(tick, t, &wake, &run, taken, &estimator, &q);
         }
         Ok(())
+    }
+
+    /// After this loop died ([`crate::supervisor::guard`]): damping commands through its link every
+    /// period until the team's exit, so that its robot is not left on its last command.
+    pub fn damp_until_exit(&mut self) {
+        let mut ticker = Ticker::new(self.period);
+        let damping = low_cmd(&damping_command(self.limits.damping_kd));
+        while !self.shared.exit.load(Ordering::Relaxed) {
+            ticker.wait();
+            let _ = self.link.write(damping);
+        }
+    }
+
+    /// Following: how old the newest plan is (from the measurement it was solved from) and what that
+    /// allows — follow it, hold a balanced stance on the feet where they are (a late NMPC), or damp (one
+    /// that has stopped). The changes are events.
+    fn judge_plan(&mut self, run: &mut Run, monitor: &mut RobotMonitor, t: f64) {
+        if run.phase != Phase::Follow {
+            run.plan_age = None;
+            return;
+        }
+        let age = self.plans.read().map_or(f64::INFINITY, |p| t - p.t0);
+        let now = self.limits.plan_use(age);
+        if now != run.plan_use {
+            self.sink.event(
+                Some(self.index),
+                t,
+                EventKind::PlanUse {
+                    plan: now.as_str(),
+                    age,
+                },
+            );
+            if now == PlanUse::Hold {
+                // Stand where the robot is now, not where it settled before the walk.
+                run.hold = None;
+            }
+        }
+        if now == PlanUse::Damp {
+            monitor.trip(Fault::PlanStale { age });
+        }
+        run.plan_use = now;
+        run.plan_age = Some(age);
     }
 
     /// What follows a fault that `monitor` latched since it held `before`: the event, the team's stop
@@ -322,9 +428,10 @@ impl RobotLoop {
         set_phase(run, Phase::Damping, t, &self.sink, self.index);
     }
 
-    /// The WBC's commands while settling (holding the stand) or following the latest plan.
-    fn whole_body(&mut self, run: &mut Run, t: f64) -> Result<[JointCommand; NUM_JOINTS], ()> {
-        let BodyState { q, v, feet, .. } = run.body.ok_or(())?;
+    /// The WBC's commands while settling (holding the stand) or following the latest plan; the fault
+    /// when there are none to trust.
+    fn whole_body(&mut self, run: &mut Run, t: f64) -> Result<[JointCommand; NUM_JOINTS], Fault> {
+        let BodyState { q, v, feet, .. } = run.body.ok_or(Fault::Estimator)?;
         if run.phase == Phase::Settle {
             if t - run.since >= self.sequence.settle_s {
                 self.shared.ready[self.index].store(true, Ordering::Relaxed);
@@ -334,21 +441,30 @@ impl RobotLoop {
             }
         }
         let targets = match (run.phase, *self.plans.read()) {
-            (Phase::Follow, Some(plan)) => self.follower.targets(&plan, t, &feet),
+            (Phase::Follow, Some(plan)) if run.plan_use == PlanUse::Follow => {
+                self.follower.targets(&plan, t, &feet)
+            }
             _ => match run.hold {
                 Some(h) => h,
                 None => {
                     let h = self
                         .wbc
                         .hold_targets(&q, [true; 4], self.sequence.settle_mass)
-                        .map_err(|_| ())?;
+                        .map_err(|_| Fault::Wbc)?;
                     run.hold = Some(h);
                     h
                 }
             },
         };
-        let (commands, info) = self.wbc.step(&q, &v, &targets).map_err(|_| ())?;
+        let (commands, info) = self.wbc.step(&q, &v, &targets).map_err(|_| Fault::Wbc)?;
         run.qp_iterations = info.qp.iterations;
+        let solved = matches!(info.qp.status, QpStatus::Solved | QpStatus::MaxIterations);
+        run.wbc_failures = if solved { 0 } else { run.wbc_failures + 1 };
+        if run.wbc_failures >= self.limits.wbc_failures {
+            return Err(Fault::WbcFailures {
+                count: run.wbc_failures,
+            });
+        }
         Ok(commands)
     }
 
@@ -384,6 +500,8 @@ impl RobotLoop {
             kd: run.commands.map(|c| c.kd),
             qp_iterations: run.qp_iterations,
             damping: run.phase == Phase::Damping,
+            plan_age_ms: run.plan_age.map(|a| a * 1e3),
+            write_errors: run.write_errors,
         }));
     }
 }
@@ -417,6 +535,25 @@ fn readings_finite(s: &LowState) -> bool {
         .all(f32::is_finite)
 }
 
+/// The health monitors' readings of state `s` at the loop's time `t`, the trunk's estimated height
+/// `height` where it is kept. A Go2's `MotorState_` names no error field: its first reserved word reads 0
+/// on a healthy robot (Unitree's low-level examples' dumps) and is taken as the motor's error word.
+fn reading(s: &LowState, t: f64, height: Option<f64>) -> Reading {
+    let motors = &s.motor_state[..NUM_JOINTS];
+    Reading {
+        t,
+        tick: s.tick,
+        quaternion: s.imu_state.quaternion.map(f64::from),
+        trunk_height: height,
+        dq: rates(s),
+        temperature: core::array::from_fn(|j| motors[j].temperature),
+        motor_error: core::array::from_fn(|j| motors[j].reserve[0]),
+        motor_lost: core::array::from_fn(|j| motors[j].lost),
+        battery_percent: s.bms_state.soc,
+        remote_stop: Remote::decode(&s.wireless_remote).stop(),
+    }
+}
+
 fn joints(s: &LowState) -> [f64; NUM_JOINTS] {
     core::array::from_fn(|j| f64::from(s.motor_state[j].q))
 }
@@ -427,8 +564,30 @@ fn rates(s: &LowState) -> [f64; NUM_JOINTS] {
 
 #[cfg(test)]
 mod tests {
-    use super::{readings_finite, sample_interval};
-    use tandem_core::wire::go2::LowState;
+    use super::{reading, readings_finite, sample_interval};
+    use tandem_core::wire::go2::{LowState, Remote};
+
+    #[test]
+    fn the_health_readings_are_the_states_fields() {
+        let mut s = LowState::default();
+        s.tick = 1234;
+        s.bms_state.soc = 57;
+        s.motor_state[3].temperature = 61;
+        s.motor_state[4].reserve[0] = 0x20;
+        s.motor_state[5].lost = 9;
+        s.motor_state[6].dq = 2.5;
+        s.wireless_remote[2..4].copy_from_slice(&Remote::STOP.to_le_bytes());
+        let r = reading(&s, 1.5, Some(0.28));
+        assert_eq!(
+            (r.t, r.tick, r.trunk_height, r.battery_percent),
+            (1.5, 1234, Some(0.28), 57)
+        );
+        assert_eq!(
+            (r.temperature[3], r.motor_error[4], r.motor_lost[5], r.dq[6]),
+            (61, 0x20, 9, 2.5)
+        );
+        assert!(r.remote_stop);
+    }
 
     #[test]
     fn a_non_finite_joint_or_imu_reading_is_seen() {

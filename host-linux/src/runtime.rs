@@ -19,18 +19,20 @@ use tandem_dds::DomainParticipant;
 use tandem_mission::setup::{Setup, TS};
 
 use crate::config::{interface_address, Loaded};
+use crate::inject::{Fuse, Injection};
 use crate::nmpc_loop::{Margin, NmpcLoop};
 use crate::pose::PoseInput;
 use crate::robot_loop::{Estimate, RobotLoop, Sequence, Shared};
 use crate::stop::{Reason, Stop};
+use crate::supervisor::{guard, install_panic_hook, remove_panic_hook, Watch, NMPC, THREADS};
 use crate::telemetry::{self, EventKind, Summary};
 
 /// How long the loops keep damping after a stop before the runtime exits.
 const GRACE: Duration = Duration::from_millis(500);
 
 /// Runs the team until `duration` (s, of wall-clock time from the start) is over or a stop; writes the
-/// telemetry into `out`.
-pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary> {
+/// telemetry into `out`. `inject` is a test's fault ([`crate::inject`]; `None` in every real run).
+pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>, inject: Option<Injection>) -> Result<Summary> {
     let (config, scenario) = (&loaded.config, &loaded.scenario);
     let mut setup = Setup::new(scenario)?;
     // The NMPC's barrier rows keep the estimated bodies clear by the estimate's error on top: a fixed part
@@ -138,22 +140,29 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
                 sink: sink.clone(),
                 estimates: est_in,
                 plans: plan_out,
+                fuse: Fuse::new(inject, i),
             },
         ));
     }
 
+    // From here until the threads are joined, a panic anywhere stops the team.
+    install_panic_hook(&stop, &sink);
     let realtime = config.runtime.realtime_priority;
     let mut handles = Vec::new();
     let mut participants = Vec::new();
-    for (participant, l) in loops {
+    for (participant, mut l) in loops {
         participants.push(participant);
-        let name = format!("wbc-{}", l.index + 1);
-        handles.push(std::thread::Builder::new().name(name).spawn(move || {
+        let name = THREADS[l.index];
+        handles.push(std::thread::Builder::new().name(name.into()).spawn(move || {
             realtime_priority(realtime, 80);
-            l.run()
+            let (shared, sink) = (l.shared.clone(), l.sink.clone());
+            let exited = || shared.exit.load(Ordering::Relaxed);
+            if guard(name, &shared.stop, &sink, exited, || l.run()) {
+                l.damp_until_exit();
+            }
         })?);
     }
-    let nmpc = NmpcLoop {
+    let mut nmpc = NmpcLoop {
         model,
         margin,
         planner: setup.planner(),
@@ -164,18 +173,32 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
         sink: sink.clone(),
         estimates: vec_to_array(estimates_out)?,
         plans: vec_to_array(plans_in)?,
+        budget: Duration::from_secs_f64(config.runtime.nmpc_budget_ms * 1e-3),
+        max_failures: config.runtime.solve_failures,
+        fuse: Fuse::new(inject, NMPC),
     };
-    let nmpc = std::thread::Builder::new().name("nmpc".into()).spawn(move || {
-        realtime_priority(realtime, 70);
-        nmpc.run()
-    })?;
+    let nmpc = {
+        let (shared, sink) = (shared.clone(), sink.clone());
+        std::thread::Builder::new()
+            .name(THREADS[NMPC].into())
+            .spawn(move || {
+                realtime_priority(realtime, 70);
+                let exited = || shared.exit.load(Ordering::Relaxed) || shared.stop.reason().is_some();
+                guard(THREADS[NMPC], &shared.stop, &sink, exited, || nmpc.run());
+            })?
+    };
 
     let started = Instant::now();
     eprintln!("tandem-go2: running; Enter, `e` or Ctrl-C stops the team (damping)");
+    // The supervisor: the run's end, and the threads' heartbeats (a stall of any, or of this one, stops
+    // the team); the threads' deaths stop it from their own guards.
+    let stall_limit = config.runtime.stall_limit_ms * 1e-3;
+    let mut watch = Watch::new();
     while stop.reason().is_none() {
         if duration.is_some_and(|d| started.elapsed().as_secs_f64() >= d) {
             stop.request(Reason::EndOfRun);
         }
+        watch.look(&shared.beats, stall_limit, &stop, &sink);
         std::thread::sleep(Duration::from_millis(5));
     }
     let reason = stop.reason().map_or("?", Reason::as_str);
@@ -183,16 +206,15 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>) -> Result<Summary
     sink.event(None, started.elapsed().as_secs_f64(), EventKind::Stop { reason });
     std::thread::sleep(GRACE);
     shared.exit.store(true, Ordering::Relaxed);
+    // The threads' own failures were reported by their guards; what is left is a panic while damping.
     for h in handles {
-        match h.join() {
-            Ok(r) => {
-                r?;
-            }
-            Err(_) => bail!("a robot loop panicked"),
+        if h.join().is_err() {
+            bail!("a robot loop panicked while damping");
         }
     }
     nmpc.join()
-        .map_err(|_| anyhow::anyhow!("the NMPC loop panicked"))?;
+        .map_err(|_| anyhow::anyhow!("the NMPC loop's guard panicked"))?;
+    remove_panic_hook();
     drop(sink);
     drop(participants);
     let summary = writer

@@ -15,6 +15,10 @@ pub enum Reason {
     RobotFault = 3,
     /// The run's duration is over.
     EndOfRun = 4,
+    /// A thread of the runtime died or stalled ([`crate::supervisor`]).
+    Supervisor = 5,
+    /// The NMPC failed too many solves in a row.
+    NmpcFault = 6,
 }
 
 impl Reason {
@@ -24,6 +28,8 @@ impl Reason {
             Reason::Keyboard => "keyboard e-stop",
             Reason::RobotFault => "robot fault",
             Reason::EndOfRun => "end of run",
+            Reason::Supervisor => "supervisor",
+            Reason::NmpcFault => "nmpc fault",
         }
     }
 
@@ -33,6 +39,8 @@ impl Reason {
             Reason::Keyboard,
             Reason::RobotFault,
             Reason::EndOfRun,
+            Reason::Supervisor,
+            Reason::NmpcFault,
         ]
         .into_iter()
         .find(|r| *r as u8 == v)

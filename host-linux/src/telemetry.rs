@@ -13,6 +13,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
+use tandem_core::control::command_check::CommandDefect;
 use tandem_core::control::safety::Fault;
 use tandem_core::model::problem::HORIZON;
 use tandem_core::model::team::{BODIES, NX, ROBOTS};
@@ -69,6 +70,10 @@ pub struct WbcRecord {
     /// WBC QP iterations (0 outside the WBC phases).
     pub qp_iterations: usize,
     pub damping: bool,
+    /// Following: the age of the newest plan (ms, from the measurement it was solved from).
+    pub plan_age_ms: Option<f64>,
+    /// Command writes that failed so far.
+    pub write_errors: u64,
 }
 
 /// One NMPC tick.
@@ -118,6 +123,19 @@ pub enum EventKind {
     Stop {
         reason: &'static str,
     },
+    /// A following robot's newest plan became too old to follow (`hold`), too old to stand on (`damp`),
+    /// or fresh again (`follow`); `age` in s.
+    PlanUse {
+        plan: &'static str,
+        age: f64,
+    },
+    /// A thread of the runtime died (`what`: `panic`, `error`, `returned`) or stalled past the limit
+    /// (`stall`, `value` its silence in s); the supervisor damps the team.
+    Thread {
+        thread: &'static str,
+        what: &'static str,
+        value: f64,
+    },
     /// The team stopped walking and stands: at the goal (`value` its progress along the line, m) or
     /// because a position estimate grew too uncertain (`value` its standard deviation, m).
     Hold {
@@ -140,7 +158,7 @@ pub enum EventKind {
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct FaultInfo {
     pub what: &'static str,
-    /// The age (s), joint angle (rad) or `h` (m) that tripped it.
+    /// The age (s), joint angle (rad), `h` (m), commanded value (rad, gain, N m) or count that tripped it.
     pub value: f64,
     pub joint: Option<usize>,
 }
@@ -154,6 +172,29 @@ impl From<Fault> for FaultInfo {
             Fault::JointLimit { joint, q } => ("joint_limit", q, Some(joint)),
             Fault::Barrier { h } => ("barrier_breach", h, None),
             Fault::Stop => ("stop", f64::NAN, None),
+            Fault::PlanStale { age } => ("plan_stale", age, None),
+            Fault::Command { joint, defect } => match defect {
+                CommandDefect::NonFinite => ("command_non_finite", f64::NAN, Some(joint)),
+                CommandDefect::Position { q_des } => ("command_position", q_des, Some(joint)),
+                CommandDefect::Gain { gain } => ("command_gain", gain, Some(joint)),
+                CommandDefect::Torque { tau } => ("command_torque", tau, Some(joint)),
+            },
+            Fault::WriteErrors { count } => ("write_errors", f64::from(count), None),
+            Fault::SolveFailures { count } => ("solve_failures", f64::from(count), None),
+            Fault::Estimator => ("estimator", f64::NAN, None),
+            Fault::Wbc => ("wbc", f64::NAN, None),
+            Fault::WbcFailures { count } => ("wbc_failures", f64::from(count), None),
+            Fault::RemoteStop => ("remote_stop", f64::NAN, None),
+            Fault::FrozenTick { age } => ("frozen_tick", age, None),
+            Fault::Tilt { angle } => ("tilt", angle, None),
+            Fault::TrunkLow { height } => ("trunk_low", height, None),
+            Fault::JointSpeed { joint, dq } => ("joint_speed", dq, Some(joint)),
+            Fault::MotorTemperature { joint, celsius } => {
+                ("motor_temperature", f64::from(celsius), Some(joint))
+            }
+            Fault::MotorError { joint, bits } => ("motor_error", f64::from(bits), Some(joint)),
+            Fault::MotorLost { joint, count } => ("motor_lost", f64::from(count), Some(joint)),
+            Fault::Battery { percent } => ("battery", f64::from(percent), None),
         };
         FaultInfo { what, value, joint }
     }
@@ -232,6 +273,10 @@ pub struct RobotSummary {
     pub pose: Option<PoseCounts>,
     pub pose_lost: u64,
     pub relocalizations: u64,
+    /// Times the robot held a stance because its newest plan was too old to follow.
+    pub plan_holds: u64,
+    pub longest_plan_age_ms: f64,
+    pub write_errors: u64,
 }
 
 /// `summary.json` of a run.
@@ -252,6 +297,9 @@ pub struct Summary {
     /// The largest barrier distance the NMPC kept (m): the scenario's and the margins.
     pub max_barrier_distance_m: Option<f64>,
     pub stop: Option<&'static str>,
+    /// The first fault that is the team's, not one robot's (the NMPC's failures), or a thread's death or
+    /// stall (`thread: what`).
+    pub team_fault: Option<String>,
     pub release_mode: Vec<i32>,
     pub records_dropped: u64,
 }
@@ -310,6 +358,10 @@ impl Writer {
                     rs.max_position_std_m = rs.max_position_std_m.max(rec.position_std_m);
                     rs.final_position_std_m = rec.position_std_m;
                     rs.pose = rec.pose;
+                    rs.write_errors = rec.write_errors;
+                    if let Some(age) = rec.plan_age_ms {
+                        rs.longest_plan_age_ms = rs.longest_plan_age_ms.max(age);
+                    }
                     if rec.damping && rs.damping_from_t.is_none() {
                         rs.damping_from_t = Some(rec.t);
                     }
@@ -334,13 +386,24 @@ impl Writer {
                 }
                 Record::Event(e) => {
                     match e.kind {
-                        EventKind::Fault { fault } => {
-                            if let Some(i) = e.robot {
+                        EventKind::Fault { fault } => match e.robot {
+                            Some(i) => {
                                 let rs = &mut s.robots[i - 1];
                                 if rs.fault.is_none() {
                                     rs.fault = Some(fault.what.to_string());
                                     rs.fault_t = Some(e.t);
                                 }
+                            }
+                            None => {
+                                s.team_fault.get_or_insert_with(|| fault.what.to_string());
+                            }
+                        },
+                        EventKind::Thread { thread, what, .. } => {
+                            s.team_fault.get_or_insert_with(|| format!("{thread}: {what}"));
+                        }
+                        EventKind::PlanUse { plan, .. } => {
+                            if let (Some(i), "hold") = (e.robot, plan) {
+                                s.robots[i - 1].plan_holds += 1;
                             }
                         }
                         EventKind::Stall { late_ms } => match e.robot {

@@ -53,14 +53,15 @@ stamp_clock = "monotonic"
 "#;
 
 /// A runtime configuration for the bridge's domains, in `dir`: each robot fuses the bridge's LiDAR
-/// odometry, as a deployed team would its localization.
-fn config(dir: &Path, scenario: &str, domains: [u16; 2], stale_ms: f64) -> PathBuf {
+/// odometry, as a deployed team would its localization. `runtime` adds lines to its `[runtime]` section.
+fn config(dir: &Path, scenario: &str, domains: [u16; 2], stale_ms: f64, runtime: &str) -> PathBuf {
     let scenario = tandem_testkit::shipped_scenario(scenario);
     let pose = POSE_SOURCE;
     let text = format!(
         r#"scenario = "{}"
 [runtime]
 connect_timeout_s = 10.0
+{runtime}
 [safety]
 stale_ms = {}
 [[robot]]
@@ -96,9 +97,37 @@ fn start(
     bin: &Path,
     scenario: &str,
     domains: [u16; 2],
+    durations: (f64, f64),
+    stale_ms: f64,
+    bridge_args: &[&str],
+) -> Run {
+    start_with(
+        bin,
+        scenario,
+        domains,
+        durations,
+        stale_ms,
+        bridge_args,
+        &RuntimeExtras::default(),
+    )
+}
+
+/// What a run adds to the runtime: arguments (an injected fault) and lines of its `[runtime]` section.
+#[derive(Default)]
+struct RuntimeExtras<'a> {
+    args: &'a [&'a str],
+    runtime_toml: &'a str,
+}
+
+/// [`start`] with `extras` for the runtime.
+fn start_with(
+    bin: &Path,
+    scenario: &str,
+    domains: [u16; 2],
     (bridge_s, runtime_s): (f64, f64),
     stale_ms: f64,
     bridge_args: &[&str],
+    extras: &RuntimeExtras,
 ) -> Run {
     let dir = tempfile::tempdir().unwrap();
     let mut b = Command::new(bin);
@@ -113,8 +142,15 @@ fn start(
     let bridge = Proc::spawn("tandem-sim bridge", b);
     let mut r = Command::new(env!("CARGO_BIN_EXE_tandem-go2"));
     r.arg("run")
-        .arg(config(dir.path(), scenario, domains, stale_ms))
+        .arg(config(
+            dir.path(),
+            scenario,
+            domains,
+            stale_ms,
+            extras.runtime_toml,
+        ))
         .args(["--duration", &runtime_s.to_string()])
+        .args(extras.args)
         .arg("--out")
         .arg(dir.path().join("runtime"));
     let runtime = Proc::spawn("tandem-go2 run", r);
@@ -886,4 +922,234 @@ fn sigint_damps_the_team_and_exits_cleanly() {
         // SAFETY: sending a signal to our own child.
         assert_eq!(unsafe { libc::kill(pid, libc::SIGINT) }, 0);
     });
+}
+
+/// A run with a fault injected into one of the runtime's own threads (`tandem-go2 run --inject`, see
+/// `tandem_linux::inject`) on exp1, the team walking by then: the runtime's summary and log and the
+/// bridge's summary and log, once both are done. The runtime must exit cleanly; a panic is allowed only as
+/// the injected one.
+fn runtime_fault(inject: &str, domains: [u16; 2], runtime_toml: &str) -> Option<FaultRun> {
+    let bin = bridge_bin()?;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let args = ["--inject", inject];
+    let extras = RuntimeExtras {
+        args: &args,
+        runtime_toml,
+    };
+    let mut run = start_with(&bin, "exp1", domains, (9.0, 7.0), STALE_MS_UNTESTED, &[], &extras);
+    let (status, out, err) = run.runtime.finish(Duration::from_secs(60));
+    let panics = err.matches("panicked").count();
+    let injected = usize::from(inject.contains(":panic@"));
+    assert!(
+        status.success() && panics == injected && err.matches("injected panic").count() == injected,
+        "tandem-go2 ({status}, {panics} panics)\nstdout:\n{out}\nstderr:\n{err}"
+    );
+    let dir = run.dir.path().join("runtime");
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let tel = Telemetry::read(&dir.join("run.mcap"));
+    let (bridge, log) = finish_bridge(&mut run, Duration::from_secs(60));
+    eprintln!("runtime summary: {summary:#}");
+    assert_eq!(summary["records_dropped"], 0, "{summary}");
+    Some(FaultRun {
+        summary,
+        tel,
+        bridge,
+        log,
+    })
+}
+
+/// What [`runtime_fault`] gives.
+struct FaultRun {
+    summary: Value,
+    tel: Telemetry,
+    bridge: Value,
+    log: Vec<Value>,
+}
+
+/// The team's event of `kind` (the first), which must exist.
+fn team_event<'a>(tel: &'a Telemetry, kind: &str) -> &'a Value {
+    tel.events
+        .iter()
+        .find(|e| e["kind"] == kind && e["robot"].is_null())
+        .unwrap_or_else(|| panic!("no team event `{kind}` in {:#?}", tel.events))
+}
+
+/// Both robots' damping reached the wire (the bridge's log) within 20 ms of `fault_ns`, unless a stall was
+/// reported in between; every command after it is damping.
+fn wire_damped_after(tel: &Telemetry, log: &[Value], fault_ns: f64, what: &str) {
+    let first = bridge_damping(log, fault_ns);
+    let mut stalls = tel.stalls_between(fault_ns, first[0].max(first[1]));
+    stalls.extend(log.iter().filter(|e| {
+        e["event"] == "stall" && (fault_ns..=first[0].max(first[1]) + 0.2e9).contains(&f(&e["mono_ns"]))
+    }));
+    wire_within(what, fault_ns, first, &stalls);
+}
+
+/// A robot loop that panics: the supervisor stops the team, the other robot damps within a tick, and the
+/// dead loop's robot gets damping through its own link from its thread's guard — on the wire within
+/// 20 ms, until the end. Nobody walks on with a frozen partner.
+#[test]
+fn a_robot_loop_that_panics_damps_the_team() {
+    let Some(FaultRun {
+        summary, tel, log, ..
+    }) = runtime_fault("wbc-1:panic@3", [71, 72], "")
+    else {
+        return;
+    };
+    assert_eq!(summary["stop"], "supervisor", "{summary}");
+    assert_eq!(summary["team_fault"], "wbc-1: panic", "{summary}");
+    let died = team_event(&tel, "thread");
+    assert_eq!(
+        (&died["thread"], &died["what"]),
+        (&"wbc-1".into(), &"panic".into())
+    );
+    let died_ns = f(&died["mono_ns"]);
+    // Robot 2's loop, alive, damps within 20 ms of its own clock; robot 1's loop has no records past its
+    // death, its damping is seen on the wire.
+    let anchor = tel.wbc[1].iter().find(|r| f(&r["mono_ns"]) >= died_ns).unwrap();
+    let latency = f(&tel.damping_from(1)["t"]) - f(&anchor["t"]);
+    eprintln!(
+        "wbc-1 panicked: robot 2 damping {:.1} ms after (its loop's clock)",
+        latency * 1e3
+    );
+    assert!(
+        (-1e-9..=DAMPING_WITHIN_S).contains(&latency),
+        "robot 2 damped {latency} s after"
+    );
+    wire_damped_after(&tel, &log, died_ns, "wbc-1 panicked");
+}
+
+/// The NMPC's thread returning an error stops the team: both damp within 20 ms.
+#[test]
+fn an_nmpc_that_fails_stops_the_team() {
+    let Some(FaultRun {
+        summary, tel, log, ..
+    }) = runtime_fault("nmpc:error@1", [73, 74], "")
+    else {
+        return;
+    };
+    assert_eq!(summary["stop"], "supervisor", "{summary}");
+    assert_eq!(summary["team_fault"], "nmpc: error", "{summary}");
+    let died_ns = f(&team_event(&tel, "thread")["mono_ns"]);
+    damped_within(&tel, died_ns, "nmpc error");
+    wire_damped_after(&tel, &log, died_ns, "nmpc error");
+}
+
+/// The NMPC stalled for a second (a solve that hangs): each robot holds a stance once its newest plan is
+/// older than 3 NMPC periods, and the supervisor stops the team at the 250 ms stall limit.
+#[test]
+fn a_stalled_nmpc_is_held_then_stops_the_team() {
+    let Some(FaultRun {
+        summary, tel, log, ..
+    }) = runtime_fault("nmpc:stall=1.0@1", [75, 76], "")
+    else {
+        return;
+    };
+    assert_eq!(summary["stop"], "supervisor", "{summary}");
+    assert_eq!(summary["team_fault"], "nmpc: stall", "{summary}");
+    let stall = team_event(&tel, "thread");
+    let stall_ns = f(&stall["mono_ns"]);
+    // Past the limit, and before the stall's end (the supervisor looks every 5 ms, later when this
+    // machine freezes it: no tighter bound holds here).
+    let silence = f(&stall["value"]);
+    assert!(
+        (0.25..1.0).contains(&silence),
+        "stopped after {silence} s of silence"
+    );
+    for i in 0..2 {
+        let hold = tel
+            .events
+            .iter()
+            .find(|e| e["kind"] == "plan_use" && e["plan"] == "hold" && e["robot"] == i + 1)
+            .unwrap_or_else(|| panic!("robot {} never held", i + 1));
+        assert!(
+            f(&hold["mono_ns"]) < stall_ns,
+            "robot {} held only after the stop",
+            i + 1
+        );
+        // The hold starts at the first tick past the bound: its age within a WBC tick of 50 ms.
+        let age = f(&hold["age"]);
+        assert!(
+            (0.05..0.05 + 0.0025).contains(&age),
+            "robot {} held at a plan age of {age} s",
+            i + 1
+        );
+        assert!(summary["robots"][i]["plan_holds"].as_u64().unwrap() >= 1);
+    }
+    damped_within(&tel, stall_ns, "nmpc stall");
+    wire_damped_after(&tel, &log, stall_ns, "nmpc stall");
+}
+
+/// With the stall limit set past it, the plan's own bound damps the team: a plan older than 0.5 s is not
+/// stood on.
+#[test]
+fn a_plan_older_than_its_bound_damps_the_team() {
+    let Some(FaultRun {
+        summary, tel, log, ..
+    }) = runtime_fault("nmpc:stall=1.5@1", [77, 78], "stall_limit_ms = 2000.0")
+    else {
+        return;
+    };
+    let (i, fault) = tel.first_fault();
+    assert_eq!(fault["fault"]["what"], "plan_stale", "{fault}");
+    let age = f(&fault["fault"]["value"]);
+    assert!(
+        (0.5..0.5 + 0.0025).contains(&age),
+        "damped at a plan age of {age} s"
+    );
+    assert_eq!(summary["robots"][1 - i]["fault"], "stop", "{summary}");
+    damped_within(&tel, f(&fault["mono_ns"]), "plan stale");
+    wire_damped_after(&tel, &log, f(&fault["mono_ns"]), "plan stale");
+}
+
+/// Solves that fail (the NMPC handed a state with a NaN from 1 s into its lead, which it refuses): the
+/// first two hold the last good forces, the third in a row stops the team.
+#[test]
+fn failed_solves_stop_the_team() {
+    let Some(FaultRun {
+        summary, tel, log, ..
+    }) = runtime_fault("nmpc:fail-solves@1", [79, 80], "")
+    else {
+        return;
+    };
+    assert_eq!(summary["stop"], "nmpc fault", "{summary}");
+    assert_eq!(summary["team_fault"], "solve_failures", "{summary}");
+    assert_eq!(summary["status_counts"]["invalid_input"], 3, "{summary}");
+    let fault = team_event(&tel, "fault");
+    assert_eq!(f(&fault["fault"]["value"]), 3.0, "{fault}");
+    damped_within(&tel, f(&fault["mono_ns"]), "failed solves");
+    wire_damped_after(&tel, &log, f(&fault["mono_ns"]), "failed solves");
+}
+
+/// A NaN feed-forward torque (which the torque limiter's `clamp` passes through) is caught by the last
+/// check before the wire: the robot faults by name, damping goes out instead, and no bad command reaches
+/// the robot.
+#[test]
+fn a_nan_torque_never_reaches_the_wire() {
+    let Some(FaultRun {
+        summary,
+        tel,
+        bridge,
+        log,
+    }) = runtime_fault("wbc-2:nan-torque@3", [69, 70], "")
+    else {
+        return;
+    };
+    let (i, fault) = tel.first_fault();
+    assert_eq!(
+        (i, &fault["fault"]["what"]),
+        (1, &"command_non_finite".into()),
+        "{fault}"
+    );
+    assert_eq!(fault["fault"]["joint"], 0, "{fault}");
+    assert_eq!(summary["robots"][0]["fault"], "stop", "{summary}");
+    let bad = log
+        .iter()
+        .filter(|e| e["event"] == "command" && e["finite"] == false)
+        .count();
+    assert_eq!(bad, 0, "non-finite commands reached the bridge");
+    assert_eq!(bridge["robots"][1]["commands_bad"], 0, "{bridge}");
+    damped_within(&tel, f(&fault["mono_ns"]), "nan torque");
+    wire_damped_after(&tel, &log, f(&fault["mono_ns"]), "nan torque");
 }

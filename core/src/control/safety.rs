@@ -6,6 +6,8 @@
 //! decision), and one robot's fault damps the whole team, because the other robot cannot carry the payload
 //! alone.
 
+use crate::control::command_check::{CommandBounds, CommandDefect};
+use crate::control::health::HealthLimits;
 use crate::model::team::ROBOTS;
 use crate::robot::{RobotDescription, LEGS, NUM_JOINTS};
 use crate::wbc::JointCommand;
@@ -22,6 +24,20 @@ pub struct SafetyLimits {
     pub breach_depth_m: f64,
     /// Damping gain of the damping command (N m s/rad).
     pub damping_kd: f64,
+    /// How old a plan may be and still be followed (s, from the measurement it was solved from); past it
+    /// the robot holds a balanced stance on its feet.
+    pub plan_hold_s: f64,
+    /// How old the newest plan may be before the robot damps (s): the hold is for a late NMPC, not for
+    /// one that has stopped.
+    pub plan_damp_s: f64,
+    /// Consecutive failed command writes that fault.
+    pub write_errors: u32,
+    /// Consecutive failed WBC QPs that fault.
+    pub wbc_failures: u32,
+    /// The bounds every command sent must keep ([`crate::control::command_check`]).
+    pub commands: CommandBounds,
+    /// The thresholds of the robot's own sensors' monitors ([`crate::control::health`]).
+    pub health: HealthLimits,
 }
 
 impl Default for SafetyLimits {
@@ -31,6 +47,50 @@ impl Default for SafetyLimits {
             joint_margin_rad: 0.05,
             breach_depth_m: 0.05,
             damping_kd: 2.0,
+            // Three NMPC periods: plans arrive up to 1.5 periods late on a loaded two-core computer.
+            plan_hold_s: 3.0 / 60.0,
+            plan_damp_s: 0.5,
+            // 10 ms at 500 Hz: longer than a lost packet or two, shorter than the robot's own watchdog.
+            write_errors: 5,
+            // 10 ms at 500 Hz: a QP that fails now and then sends a gravity-free damped step; one that
+            // keeps failing leaves the robot unsupported.
+            wbc_failures: 5,
+            commands: CommandBounds::default(),
+            health: HealthLimits::default(),
+        }
+    }
+}
+
+/// What a robot does with a plan of a given age ([`SafetyLimits::plan_hold_s`], `plan_damp_s`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlanUse {
+    Follow,
+    /// Too old to follow: hold a balanced stance.
+    Hold,
+    /// Too old to stand on: damp ([`Fault::PlanStale`]).
+    Damp,
+}
+
+impl PlanUse {
+    /// The log's spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PlanUse::Follow => "follow",
+            PlanUse::Hold => "hold",
+            PlanUse::Damp => "damp",
+        }
+    }
+}
+
+impl SafetyLimits {
+    /// What to do with a plan `age` seconds old (an unknown age is too old).
+    pub fn plan_use(&self, age: f64) -> PlanUse {
+        if age <= self.plan_hold_s {
+            PlanUse::Follow
+        } else if age <= self.plan_damp_s {
+            PlanUse::Hold
+        } else {
+            PlanUse::Damp
         }
     }
 }
@@ -50,6 +110,38 @@ pub enum Fault {
     Barrier { h: f64 },
     /// The operator stopped the team (SIGINT, e-stop) or the other robot faulted.
     Stop,
+    /// The newest plan is `age` seconds old, past [`SafetyLimits::plan_damp_s`].
+    PlanStale { age: f64 },
+    /// The command for joint `joint` failed the last check before the wire.
+    Command { joint: usize, defect: CommandDefect },
+    /// `count` command writes in a row failed.
+    WriteErrors { count: u32 },
+    /// The NMPC failed `count` solves in a row (no plan to trust).
+    SolveFailures { count: u32 },
+    /// The state estimator refused a measurement or lost its state (non-finite, a bad quaternion).
+    Estimator,
+    /// The WBC refused its inputs (a non-finite target, a configuration its dynamics cannot take).
+    Wbc,
+    /// The WBC's QP failed `count` steps in a row (each such step sends damping-like commands).
+    WbcFailures { count: u32 },
+    /// The stop combination on the robot's remote ([`crate::wire::go2::Remote::stop`]).
+    RemoteStop,
+    /// The robot's clock has not advanced for `age` seconds while its states arrived.
+    FrozenTick { age: f64 },
+    /// The trunk is tilted `angle` (rad) from upright ([`crate::control::health`]).
+    Tilt { angle: f64 },
+    /// The trunk sank to `height` (m).
+    TrunkLow { height: f64 },
+    /// Joint `joint` turns at `dq` (rad/s), past its rated speed.
+    JointSpeed { joint: usize, dq: f64 },
+    /// Motor `joint` is at `celsius` °C.
+    MotorTemperature { joint: usize, celsius: u8 },
+    /// Motor `joint` reports the error word `bits`.
+    MotorError { joint: usize, bits: u32 },
+    /// Motor `joint` lost `count` packets within a second.
+    MotorLost { joint: usize, count: u32 },
+    /// The battery is at `percent` %.
+    Battery { percent: u8 },
 }
 
 /// What one robot's monitor sees at one control step.
@@ -333,6 +425,16 @@ mod tests {
         nan[7] = f64::NAN;
         m.reset();
         assert_eq!(m.check(&obs(&q, &nan)), Some(Fault::NonFinite));
+    }
+
+    #[test]
+    fn a_late_plan_is_held_and_an_old_one_damps() {
+        let l = SafetyLimits::default();
+        assert_eq!(l.plan_use(0.0), PlanUse::Follow);
+        assert_eq!(l.plan_use(l.plan_hold_s), PlanUse::Follow);
+        assert_eq!(l.plan_use(l.plan_hold_s + 1e-6), PlanUse::Hold);
+        assert_eq!(l.plan_use(l.plan_damp_s + 1e-6), PlanUse::Damp);
+        assert_eq!(l.plan_use(f64::NAN), PlanUse::Damp);
     }
 
     #[test]

@@ -254,3 +254,57 @@ impl LowCmd {
             .all(|m| m.kp == 0.0 && m.kd > 0.0 && m.tau == 0.0)
     }
 }
+
+/// The remote controller's 40 bytes a Go2 forwards in `LowState_::wireless_remote`, as Unitree's SDK reads
+/// them (its `xRockerBtnDataStruct`: `head` u8[2], the buttons a 16-bit field, then `lx`, `rx`, `ry`, `L2`,
+/// `ly` as `f32`, 16 idle bytes; little-endian like the rest of the message).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Remote {
+    /// One bit a button, [`Remote::R1`] (bit 0) to [`Remote::LEFT`] (bit 15) in the SDK's order.
+    pub buttons: u16,
+    /// The sticks, each in [-1, 1], and the L2 trigger's travel.
+    pub lx: f32,
+    pub rx: f32,
+    pub ry: f32,
+    pub l2: f32,
+    pub ly: f32,
+}
+
+impl Remote {
+    pub const R1: u16 = 1 << 0;
+    pub const L1: u16 = 1 << 1;
+    pub const START: u16 = 1 << 2;
+    pub const SELECT: u16 = 1 << 3;
+    pub const R2: u16 = 1 << 4;
+    pub const L2: u16 = 1 << 5;
+    pub const F1: u16 = 1 << 6;
+    pub const F2: u16 = 1 << 7;
+    pub const A: u16 = 1 << 8;
+    pub const B: u16 = 1 << 9;
+    pub const X: u16 = 1 << 10;
+    pub const Y: u16 = 1 << 11;
+    pub const UP: u16 = 1 << 12;
+    pub const RIGHT: u16 = 1 << 13;
+    pub const DOWN: u16 = 1 << 14;
+    pub const LEFT: u16 = 1 << 15;
+    /// The stop: L2 and B held together, the combination Unitree's low-level examples (unitree_guide's
+    /// `WirelessHandle`) take for their passive, damping state.
+    pub const STOP: u16 = Remote::L2 | Remote::B;
+
+    pub fn decode(raw: &[u8; 40]) -> Remote {
+        let f = |at: usize| f32::from_le_bytes([raw[at], raw[at + 1], raw[at + 2], raw[at + 3]]);
+        Remote {
+            buttons: u16::from_le_bytes([raw[2], raw[3]]),
+            lx: f(4),
+            rx: f(8),
+            ry: f(12),
+            l2: f(16),
+            ly: f(20),
+        }
+    }
+
+    /// Whether the stop combination is held.
+    pub fn stop(&self) -> bool {
+        self.buttons & Remote::STOP == Remote::STOP
+    }
+}

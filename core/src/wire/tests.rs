@@ -205,3 +205,17 @@ fn the_damping_command_damps_and_checks() {
     }
     assert!(!LowCmd::sdk_default().damps());
 }
+
+#[test]
+fn the_remote_reads_as_unitrees_sdk_lays_it_out() {
+    let mut raw = [0u8; 40];
+    // Buttons L2 (bit 5) and B (bit 9), then lx = 0.5 and ly = -1.
+    raw[2..4].copy_from_slice(&(Remote::L2 | Remote::B).to_le_bytes());
+    raw[4..8].copy_from_slice(&0.5f32.to_le_bytes());
+    raw[20..24].copy_from_slice(&(-1.0f32).to_le_bytes());
+    let r = Remote::decode(&raw);
+    assert_eq!((r.buttons, r.lx, r.ly, r.rx), (0x0220, 0.5, -1.0, 0.0));
+    assert!(r.stop());
+    raw[2..4].copy_from_slice(&Remote::L2.to_le_bytes());
+    assert!(!Remote::decode(&raw).stop());
+}

@@ -718,6 +718,8 @@ impl Bridge {
         st.imu_state.gyroscope = f32s(vec3::mul_t(&b.rot, b.ang_vel));
         st.imu_state.accelerometer = f32s(vec3::mul_t(&b.rot, V3::new(a[0], a[1], a[2] + g)));
         st.imu_state.rpy = f32s(zyx_angles(&b.rot));
+        // No battery is modelled: it reads full, as a real one must for the runtime's battery monitor.
+        st.bms_state.soc = 100;
         for j in 0..NUM_JOINTS {
             let m = &mut st.motor_state[j];
             m.mode = MODE_SERVO;
