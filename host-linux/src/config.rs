@@ -659,6 +659,7 @@ pub fn interface_address(name: &str) -> Result<Ipv4Addr> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tandem_mission::scenario::{number_paths, value_at};
 
     const GOOD: &str = r#"
 scenario = "exp1.toml"
@@ -801,46 +802,10 @@ domain = 2
         doc
     }
 
-    /// The value at `path` (`robot[1].gains.kp_com[2]`) of `doc`.
-    fn at<'a>(doc: &'a mut toml::Value, path: &str) -> &'a mut toml::Value {
-        let mut at = doc;
-        for part in path.split('.') {
-            let mut pieces = part.split('[');
-            let name = pieces.next().unwrap();
-            at = at.get_mut(name).unwrap_or_else(|| panic!("{path}: no `{name}`"));
-            for index in pieces {
-                at = at
-                    .get_mut(index.trim_end_matches(']').parse::<usize>().unwrap())
-                    .unwrap();
-            }
-        }
-        at
-    }
-
-    /// The paths of the numbers in `v`, in the errors' spelling.
-    fn numbers(v: &toml::Value, path: String, out: &mut Vec<String>) {
-        let join = |k: &str| {
-            if path.is_empty() {
-                k.to_string()
-            } else {
-                format!("{path}.{k}")
-            }
-        };
-        match v {
-            toml::Value::Integer(_) | toml::Value::Float(_) => out.push(path),
-            toml::Value::Array(a) => a
-                .iter()
-                .enumerate()
-                .for_each(|(i, x)| numbers(x, format!("{path}[{i}]"), out)),
-            toml::Value::Table(t) => t.iter().for_each(|(k, x)| numbers(x, join(k), out)),
-            _ => {}
-        }
-    }
-
     /// `doc` with the value at `path` replaced by `v` (an integer if the key holds one), parsed.
     fn parse_with(doc: &toml::Value, path: &str, v: f64) -> Result<Config> {
         let mut doc = doc.clone();
-        let value = at(&mut doc, path);
+        let value = value_at(&mut doc, path).unwrap_or_else(|| panic!("no `{path}`"));
         *value = if value.is_integer() {
             toml::Value::Integer(v as i64)
         } else {
@@ -856,8 +821,7 @@ domain = 2
         let doc = every_key();
         let config = Config::parse(&toml::to_string(&doc).unwrap()).unwrap();
         let rows = config.bounds();
-        let mut paths = Vec::new();
-        numbers(&doc, String::new(), &mut paths);
+        let paths = number_paths(&doc);
         let keys: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
         for path in &paths {
             assert!(
@@ -869,7 +833,7 @@ domain = 2
         let step = |b: f64| 1e-6 * b.abs().max(1.0);
         let mut refused = 0;
         for (key, _, range) in rows {
-            let integer = at(&mut doc.clone(), &key).is_integer();
+            let integer = value_at(&mut doc.clone(), &key).is_some_and(|v| v.is_integer());
             let unit = |b: f64| if integer { 1.0 } else { step(b) };
             for (bound, open, out) in [(range.lo, range.lo_open, -1.0), (range.hi, range.hi_open, 1.0)] {
                 let outside = if open { bound } else { bound + out * unit(bound) };

@@ -569,8 +569,10 @@ mod tests {
 
     #[test]
     fn the_health_readings_are_the_states_fields() {
-        let mut s = LowState::default();
-        s.tick = 1234;
+        let mut s = LowState {
+            tick: 1234,
+            ..LowState::default()
+        };
         s.bms_state.soc = 57;
         s.motor_state[3].temperature = 61;
         s.motor_state[4].reserve[0] = 0x20;

@@ -134,11 +134,37 @@ impl CanBus {
 
     /// The bus behind `fd`, a connected socket that carries one `canfd_frame` record a datagram (a bound
     /// raw CAN socket, or one end of a `SOCK_SEQPACKET` pair); `name` for messages.
-    pub fn from_socket(fd: OwnedFd, name: &str) -> CanBus {
+    fn from_socket(fd: OwnedFd, name: &str) -> CanBus {
         CanBus {
             fd,
             name: name.to_string(),
         }
+    }
+
+    /// Two ends of a bus without the kernel's CAN: a Unix `SOCK_SEQPACKET` pair (datagrams with their
+    /// boundaries; each end sees the other close), carrying the same records a raw CAN socket does, so
+    /// that everything but [`CanBus::open`] runs where no CAN interface exists. `names` for messages.
+    pub fn pair(names: [&str; 2]) -> Result<[CanBus; 2]> {
+        let mut fds = [0; 2];
+        // SAFETY: `fds` has room for the two descriptors.
+        let r = unsafe {
+            libc::socketpair(
+                libc::AF_UNIX,
+                libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC,
+                0,
+                fds.as_mut_ptr(),
+            )
+        };
+        if r != 0 {
+            bail!(
+                "socketpair(AF_UNIX, SOCK_SEQPACKET) failed: {}",
+                io::Error::last_os_error()
+            );
+        }
+        // SAFETY: both were just returned by socketpair() and nothing else owns them.
+        let fds = fds.map(|fd| unsafe { OwnedFd::from_raw_fd(fd) });
+        let [a, b] = fds;
+        Ok([CanBus::from_socket(a, names[0]), CanBus::from_socket(b, names[1])])
     }
 
     /// The interface's name.
@@ -240,23 +266,6 @@ fn write_hint(e: &io::Error, name: &str) -> String {
 mod tests {
     use super::*;
 
-    /// One end of a Unix `SOCK_SEQPACKET` pair each: datagrams with their boundaries, as a raw CAN socket.
-    fn pair() -> (OwnedFd, OwnedFd) {
-        let mut fds = [0; 2];
-        // SAFETY: `fds` has room for the two descriptors.
-        let r = unsafe {
-            libc::socketpair(
-                libc::AF_UNIX,
-                libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC,
-                0,
-                fds.as_mut_ptr(),
-            )
-        };
-        assert_eq!(r, 0, "socketpair: {}", io::Error::last_os_error());
-        // SAFETY: both were just returned by socketpair() and nothing else owns them.
-        unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) }
-    }
-
     fn frame(id: u32, len: u8) -> CanFrame {
         let mut data = [0; DATA];
         for (i, b) in data[..usize::from(len)].iter_mut().enumerate() {
@@ -329,8 +338,7 @@ mod tests {
     /// other frames between them are passed over, an empty bus times out, a closed one is an error.
     #[test]
     fn frames_cross_a_socket_of_records() {
-        let (a, b) = pair();
-        let (host, board) = (CanBus::from_socket(a, "host"), CanBus::from_socket(b, "board"));
+        let [host, board] = CanBus::pair(["host", "board"]).unwrap();
         let f = frame(0x0300_0A01, 12);
         host.write(&f).unwrap();
         let classic = [0u8; 16];

@@ -5,7 +5,6 @@
 //! other end a thread plays the board: the same socket code, `can::Reassembler`, the firmware's
 //! `hil::Server` and `can::segments` for its answers.
 
-use std::os::fd::{FromRawFd, OwnedFd};
 use std::thread::JoinHandle;
 use std::time::Duration;
 use tandem_core::nmpc::{Nmpc, Options};
@@ -24,23 +23,6 @@ fn exp1() -> Scenario {
     let mut s = Scenario::read(&tandem_testkit::shipped_scenario("exp1")).unwrap();
     s.duration_s = DURATION_S;
     s
-}
-
-/// Two connected sockets that keep datagram boundaries and see the other end close, as a bus's ends.
-fn pair() -> (OwnedFd, OwnedFd) {
-    let mut fds = [0; 2];
-    // SAFETY: `fds` has room for the two descriptors.
-    let r = unsafe {
-        libc::socketpair(
-            libc::AF_UNIX,
-            libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC,
-            0,
-            fds.as_mut_ptr(),
-        )
-    };
-    assert_eq!(r, 0, "socketpair: {}", std::io::Error::last_os_error());
-    // SAFETY: both were just returned by socketpair() and nothing else owns them.
-    unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) }
 }
 
 /// The board's end until the host closes its own: each message reassembled, answered by the server, the
@@ -67,10 +49,10 @@ fn board(bus: CanBus) -> JoinHandle<LinkStats> {
 
 /// exp1 with the controller on the board across the socket pair, `fault` simulated.
 fn over_can(fault: Option<&str>) -> (RunOutput, LinkSummary, LinkStats) {
-    let (host, board_end) = pair();
-    let board = board(CanBus::from_socket(board_end, "board"));
+    let [host, board_end] = CanBus::pair(["pair", "board"]).unwrap();
+    let board = board(board_end);
     let kind = ControllerKind::Firmware {
-        board: Board::Can(CanBus::from_socket(host, "pair")),
+        board: Board::Can(host),
         fault: fault.map(|f| f.parse().unwrap()),
         can_log: None,
     };

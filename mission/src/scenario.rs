@@ -653,6 +653,46 @@ pub fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
+/// The value at `path` of `doc`, a key path as [`number_paths`] spells them (`robot[1].gains.kp_com[2]`);
+/// `None` where `doc` has none.
+pub fn value_at<'a>(doc: &'a mut toml::Value, path: &str) -> Option<&'a mut toml::Value> {
+    let mut at = doc;
+    for part in path.split('.') {
+        let mut pieces = part.split('[');
+        at = at.get_mut(pieces.next()?)?;
+        for index in pieces {
+            at = at.get_mut(index.strip_suffix(']')?.parse::<usize>().ok()?)?;
+        }
+    }
+    Some(at)
+}
+
+/// The key paths of every number in `v`, spelled as the range errors spell them (`controller.max_iter`,
+/// `obstacles[2].xy[0]`): what a table of ranges must cover, for its tests.
+pub fn number_paths(v: &toml::Value) -> Vec<String> {
+    fn walk(v: &toml::Value, path: String, out: &mut Vec<String>) {
+        let join = |k: &str| {
+            if path.is_empty() {
+                k.to_string()
+            } else {
+                format!("{path}.{k}")
+            }
+        };
+        match v {
+            toml::Value::Integer(_) | toml::Value::Float(_) => out.push(path),
+            toml::Value::Array(a) => a
+                .iter()
+                .enumerate()
+                .for_each(|(i, x)| walk(x, format!("{path}[{i}]"), out)),
+            toml::Value::Table(t) => t.iter().for_each(|(k, x)| walk(x, join(k), out)),
+            _ => {}
+        }
+    }
+    let mut out = Vec::new();
+    walk(v, String::new(), &mut out);
+    out
+}
+
 /// The values a key admits: from `lo` to `hi`, each bound included unless it is open; `why` gives the
 /// unit and, where it is not obvious, the reason. Scenario files ([`Scenario::bounds`]) and the Go2
 /// runtime's configuration check every numeric key with one; the error names the key, the value, the range

@@ -2,7 +2,7 @@
 //! just outside its range, naming the key and the range, and takes the bound itself.
 
 use std::path::Path;
-use tandem_mission::scenario::Scenario;
+use tandem_mission::scenario::{number_paths, value_at, Scenario};
 
 /// Every key a scenario has, the optional ones included.
 const EVERY_KEY: &str = r#"
@@ -78,31 +78,15 @@ fn every_shipped_scenario_loads() {
     assert_eq!(names, ["exp1", "exp2", "exp3", "exp4a", "exp4b"]);
 }
 
-/// The value at `path` (`controller.payload_mounts[0][1]`) of `doc`.
-fn at<'a>(doc: &'a mut toml::Value, path: &str) -> &'a mut toml::Value {
-    let mut at = doc;
-    for part in path.split('.') {
-        let mut pieces = part.split('[');
-        let name = pieces.next().unwrap();
-        at = at.get_mut(name).unwrap_or_else(|| panic!("{path}: no `{name}`"));
-        for index in pieces {
-            at = at
-                .get_mut(index.trim_end_matches(']').parse::<usize>().unwrap())
-                .unwrap();
-        }
-    }
-    at
-}
-
 /// Whether the key at `path` of `text` holds an integer.
 fn integer(text: &str, path: &str) -> bool {
-    at(&mut toml::from_str(text).unwrap(), path).is_integer()
+    value_at(&mut toml::from_str(text).unwrap(), path).is_some_and(|v| v.is_integer())
 }
 
 /// `text` with the value at `path` replaced by `v`, an integer if the key holds one.
 fn with(text: &str, path: &str, v: f64) -> String {
     let mut doc: toml::Value = toml::from_str(text).unwrap();
-    let value = at(&mut doc, path);
+    let value = value_at(&mut doc, path).unwrap_or_else(|| panic!("no `{path}`"));
     *value = if value.is_integer() {
         toml::Value::Integer(v as i64)
     } else {
@@ -156,33 +140,12 @@ fn every_bounded_key_refuses_a_value_just_outside_and_takes_its_bound() {
     assert!(taken > 100, "{taken}");
 }
 
-/// The paths of the numbers in `v`, in the errors' spelling.
-fn numbers(v: &toml::Value, path: String, out: &mut Vec<String>) {
-    let join = |k: &str| {
-        if path.is_empty() {
-            k.to_string()
-        } else {
-            format!("{path}.{k}")
-        }
-    };
-    match v {
-        toml::Value::Integer(_) | toml::Value::Float(_) => out.push(path),
-        toml::Value::Array(a) => a
-            .iter()
-            .enumerate()
-            .for_each(|(i, x)| numbers(x, format!("{path}[{i}]"), out)),
-        toml::Value::Table(t) => t.iter().for_each(|(k, x)| numbers(x, join(k), out)),
-        _ => {}
-    }
-}
-
 /// The table of ranges covers every number of a scenario but its `seed` (any value is one), defaults
 /// included.
 #[test]
 fn every_number_of_a_scenario_has_a_range() {
     let s = Scenario::parse(EVERY_KEY).unwrap();
-    let mut paths = Vec::new();
-    numbers(&toml::Value::try_from(&s).unwrap(), String::new(), &mut paths);
+    let paths = number_paths(&toml::Value::try_from(&s).unwrap());
     let rows = s.bounds();
     let keys: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
     for path in paths.iter().filter(|p| *p != "seed") {
