@@ -1,8 +1,8 @@
 //! The fuzz corpus (`fuzz/corpus/<target>/`) as a regression suite: every committed input through its
 //! target's checks (`tandem_fuzz_checks`, the same code the libFuzzer targets run), uninstrumented, in every
-//! `cargo test --workspace`. And the corpus's seeds: valid encoded messages of every kind, written by
-//! `cargo test -p tandem-tests --test fuzz_corpus -- --ignored write_fuzz_seeds` (then `tools/fuzz.sh
-//! --minimize` merges them in).
+//! `cargo test --workspace`. And the corpus's seeds: valid encoded messages of every kind, checked to be
+//! the current format's, written by `TANDEM_WRITE_SEEDS=1 cargo test -p tandem-tests --test fuzz_corpus`
+//! (then `tools/fuzz.sh --minimize` merges what they reach).
 
 use std::fs;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -55,10 +55,11 @@ fn every_corpus_input_passes_its_targets_checks() {
     }
 }
 
-/// Writes the seeds of every target into `fuzz/corpus/<target>/seed-<what>`.
+/// The seeds of every target, `fuzz/corpus/<target>/seed-<what>`, are the messages as this checkout
+/// encodes them: a change of the link's or the wire's format fails here until the seeds are written again,
+/// with `TANDEM_WRITE_SEEDS=1` (then `tools/fuzz.sh --minimize` merges what they reach).
 #[test]
-#[ignore = "writes the fuzz corpus's seeds: run by hand"]
-fn write_fuzz_seeds() {
+fn the_corpus_holds_the_current_seeds() {
     let envelopes = envelopes();
     let mut seeds: Vec<(&str, String, Vec<u8>)> = Vec::new();
     let mut stream = vec![0x42, 0x17, 0x00]; // a receiver joining mid-frame
@@ -95,10 +96,21 @@ fn write_fuzz_seeds() {
     for (target, what, bytes) in dds_samples() {
         seeds.push((target, what.into(), bytes));
     }
+    let write = std::env::var_os("TANDEM_WRITE_SEEDS").is_some();
+    let mut stale = Vec::new();
     for (target, what, bytes) in seeds {
-        fs::create_dir_all(corpus(target)).unwrap();
-        fs::write(corpus(target).join(format!("seed-{what}")), bytes).unwrap();
+        let path = corpus(target).join(format!("seed-{what}"));
+        if write {
+            fs::create_dir_all(corpus(target)).unwrap();
+            fs::write(&path, bytes).unwrap();
+        } else if fs::read(&path).ok().as_deref() != Some(&bytes[..]) {
+            stale.push(path.display().to_string());
+        }
     }
+    assert!(
+        stale.is_empty(),
+        "seeds missing or from another format (write them with TANDEM_WRITE_SEEDS=1): {stale:#?}"
+    );
 }
 
 /// One envelope of every message the link carries (the setup from exp1, the plan at full horizon).
