@@ -167,20 +167,25 @@ fn bad_scenarios_fail_with_a_message_not_a_panic() {
 #[test]
 fn the_runtime_options_are_refused_on_the_srb_plant() {
     for flags in [&["--estimate"][..], &["--plan-delay-ms", "10"][..]] {
-        let mut args = vec!["run", "host-sim/scenarios/exp1.toml", "--quiet", "--no-plots"];
-        args.extend_from_slice(flags);
-        let out = Command::new(env!("CARGO_BIN_EXE_tandem-sim"))
-            .current_dir(root())
-            .args(&args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
-        assert!(
-            err.contains("need --plant mujoco") && !err.contains("panicked"),
-            "{err}"
-        );
+        let err = refused(flags);
+        assert!(err.contains("need --plant mujoco"), "{err}");
     }
+}
+
+/// `tandem-sim run` of exp1 with `flags`, which must be refused as bad usage (exit 2) without a panic: its
+/// standard error.
+fn refused(flags: &[&str]) -> String {
+    let mut args = vec!["run", "host-sim/scenarios/exp1.toml", "--quiet", "--no-plots"];
+    args.extend_from_slice(flags);
+    let out = Command::new(env!("CARGO_BIN_EXE_tandem-sim"))
+        .current_dir(root())
+        .args(&args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
+    assert!(!err.contains("panicked"), "{flags:?}: {err}");
+    err
 }
 
 /// `--firmware-link` and the CAN bus's faults are checked before a run, each refusal naming its reason: an
@@ -224,19 +229,8 @@ fn the_firmware_link_options_are_refused_with_their_reasons() {
         ),
     ];
     for (flags, reasons) in cases {
-        let mut args = vec!["run", "host-sim/scenarios/exp1.toml", "--quiet", "--no-plots"];
-        args.extend_from_slice(flags);
-        let out = Command::new(env!("CARGO_BIN_EXE_tandem-sim"))
-            .current_dir(root())
-            .args(&args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
-        assert!(
-            reasons.iter().any(|r| err.contains(r)) && !err.contains("panicked"),
-            "{flags:?}: {err}"
-        );
+        let err = refused(flags);
+        assert!(reasons.iter().any(|r| err.contains(r)), "{flags:?}: {err}");
     }
 }
 
