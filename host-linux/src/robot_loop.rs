@@ -230,12 +230,13 @@ impl RobotLoop {
             if let Some(s) = newest {
                 if run.last.is_none() {
                     self.sink.event(Some(i), t, EventKind::FirstState);
-                    // The odometry starts where the mission says the robot stands; the IMU gives the
+                    // The odometry starts where the mission says the robot stands, at the height its legs
+                    // hold it now (a Go2 after ReleaseMode lies with its legs folded); the IMU gives the
                     // orientation from the first update on.
-                    if estimator.reset(&self.start).is_err() {
+                    let q = joints(&s);
+                    if estimator.reset(&start_at(&self.start, &self.desc, &q)).is_err() {
                         estimator_fault = Some(Fault::Estimator);
                     }
-                    let q = joints(&s);
                     let mut stand = StandUp::to_home(&self.desc, q, self.sequence.stand_up_s);
                     stand.kp = self.sequence.stand_up_kp;
                     stand.kd = self.sequence.stand_up_kd;
@@ -554,6 +555,15 @@ fn reading(s: &LowState, t: f64, height: Option<f64>) -> Reading {
     }
 }
 
+/// The mission's start state `start` (standing at the home pose) for a robot whose joints read `q`: its
+/// CoM lowered by the home stand height less the height these legs hold a level base at.
+fn start_at(start: &[f64; 12], desc: &RobotDescription, q: &[f64; NUM_JOINTS]) -> [f64; 12] {
+    let legs = core::array::from_fn(|l| core::array::from_fn(|j| q[3 * l + j]));
+    let mut x = *start;
+    x[2] -= desc.home_stand_height() - desc.stand_height(&legs);
+    x
+}
+
 fn joints(s: &LowState) -> [f64; NUM_JOINTS] {
     core::array::from_fn(|j| f64::from(s.motor_state[j].q))
 }
@@ -564,7 +574,8 @@ fn rates(s: &LowState) -> [f64; NUM_JOINTS] {
 
 #[cfg(test)]
 mod tests {
-    use super::{reading, readings_finite, sample_interval};
+    use super::{reading, readings_finite, sample_interval, start_at};
+    use tandem_core::robot::RobotDescription;
     use tandem_core::wire::go2::{LowState, Remote};
 
     #[test]
@@ -615,5 +626,19 @@ mod tests {
         assert_eq!(sample_interval(None, 1002), None);
         assert_eq!(sample_interval(Some(1002), 1002), None);
         assert_eq!(sample_interval(Some(1000), 1500), None);
+    }
+
+    #[test]
+    fn a_robot_lying_starts_at_its_legs_height() {
+        let d = RobotDescription::go2();
+        let start = [1.0, 2.0, 0.33, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let home: [f64; 12] = core::array::from_fn(|m| d.home.q[m / 3][m % 3]);
+        assert_eq!(start_at(&start, &d, &home), start);
+        let folded: [f64; 12] = core::array::from_fn(|m| [0.0, 1.36, -2.65][m % 3]);
+        let x = start_at(&start, &d, &folded);
+        let drop = d.home_stand_height() - d.stand_height(&[[0.0, 1.36, -2.65]; 4]);
+        assert!(drop > 0.15, "the folded legs lower the base {drop} m");
+        assert!((x[2] - (0.33 - drop)).abs() < 1e-12);
+        assert_eq!((x[0], x[1], x[5]), (1.0, 2.0, 0.5));
     }
 }

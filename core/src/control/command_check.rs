@@ -86,7 +86,10 @@ fn check_one(
         }
     }
     let spec = desc.joint(joint);
-    if c.kp != 0.0 && !(spec.lower..=spec.upper).contains(&c.q_des) {
+    // The range as the wire's `f32` carries it: a target clamped to a stop, rounded for the wire, may
+    // land a rounding outside the `f64` stop (−2.7227 becomes −2.72270012).
+    let wire = |v: f64| f64::from(v as f32);
+    if c.kp != 0.0 && !(wire(spec.lower)..=wire(spec.upper)).contains(&c.q_des) {
         return Some(CommandDefect::Position { q_des: c.q_des });
     }
     let term = |gain: f64, error: f64| if gain == 0.0 { 0.0 } else { gain * error };
@@ -199,6 +202,17 @@ mod tests {
             }),
             None
         );
+        // A target at the stop as the wire rounds it passes; one a hair beyond does not.
+        let stop = desc.joint(4).upper;
+        for (q_des, passes) in [(f64::from(stop as f32), true), (stop + 1e-4, false)] {
+            let c = JointCommand {
+                q_des,
+                kp: 1.0,
+                tau_ff: -(q_des - q[4]),
+                ..good
+            };
+            assert_eq!(with(c).is_none(), passes, "{c:?}");
+        }
     }
 
     #[test]

@@ -17,7 +17,8 @@ use crate::wbc::JointCommand;
 pub struct SafetyLimits {
     /// A state older than this is stale (s); Unitree's robots publish at 500 Hz–1 kHz.
     pub stale_s: f64,
-    /// A joint closer than this to either end of its range faults (rad).
+    /// A joint closer than this to either end of its range faults (rad), once it has been further: a
+    /// robot lying with its legs folded rests its calves near their stops, and standing up takes them out.
     pub joint_margin_rad: f64,
     /// A barrier `h` below minus this faults (m): the NMPC tolerates brief shallow breaches (pushes),
     /// not deep ones.
@@ -166,6 +167,8 @@ pub struct RobotMonitor {
     /// Joint ranges by motor index.
     lower: [f64; NUM_JOINTS],
     upper: [f64; NUM_JOINTS],
+    /// Joint `j` has been inside its range less the margin: from then on the margin is its limit.
+    armed: [bool; NUM_JOINTS],
     fault: Option<Fault>,
 }
 
@@ -175,8 +178,15 @@ impl RobotMonitor {
             limits,
             lower: core::array::from_fn(|j| desc.joint(j).lower),
             upper: core::array::from_fn(|j| desc.joint(j).upper),
+            armed: [false; NUM_JOINTS],
             fault: None,
         }
+    }
+
+    /// Joint `j` at `q` is inside its range less the margin (NaN is not).
+    fn inside(&self, j: usize, q: f64) -> bool {
+        let m = self.limits.joint_margin_rad;
+        q >= self.lower[j] + m && q <= self.upper[j] - m
     }
 
     /// The latched fault, if any.
@@ -196,6 +206,9 @@ impl RobotMonitor {
 
     /// Checks one observation; returns the latched fault (this step's or an earlier one).
     pub fn check(&mut self, o: &Observation) -> Option<Fault> {
+        for j in 0..NUM_JOINTS {
+            self.armed[j] |= self.inside(j, o.q[j]);
+        }
         if let Some(f) = self.detect(o) {
             self.trip(f);
         }
@@ -214,10 +227,7 @@ impl RobotMonitor {
         if !o.q.iter().chain(o.dq.iter()).all(|v| v.is_finite()) || o.min_h.is_some_and(|h| !h.is_finite()) {
             return Some(Fault::NonFinite);
         }
-        let m = self.limits.joint_margin_rad;
-        if let Some(joint) =
-            (0..NUM_JOINTS).find(|&j| o.q[j] < self.lower[j] + m || o.q[j] > self.upper[j] - m)
-        {
+        if let Some(joint) = (0..NUM_JOINTS).find(|&j| self.armed[j] && !self.inside(j, o.q[j])) {
             return Some(Fault::JointLimit { joint, q: o.q[joint] });
         }
         match o.min_h {
@@ -288,8 +298,11 @@ pub struct StandUp {
 }
 
 impl StandUp {
-    /// From `from` to `desc`'s home pose, with Unitree's example gains (kp 60, kd 5).
+    /// From `from` to `desc`'s home pose, with Unitree's example gains (kp 60, kd 5). `from` is taken
+    /// into the joints' ranges: a folded leg pressed by the robot's weight reads a little past its calf's
+    /// stop, and the first command must not aim there.
     pub fn to_home(desc: &RobotDescription, from: [f64; NUM_JOINTS], duration: f64) -> StandUp {
+        let from = core::array::from_fn(|j| desc.joint(j).clamp(from[j]));
         let mut to = [0.0; NUM_JOINTS];
         for leg in LEGS {
             for k in 0..3 {
@@ -428,6 +441,34 @@ mod tests {
     }
 
     #[test]
+    fn a_joint_that_starts_at_its_stop_is_limited_once_it_has_left_it() {
+        let desc = RobotDescription::go2();
+        let mut m = RobotMonitor::new(&desc, SafetyLimits::default());
+        let dq = [0.0; NUM_JOINTS];
+        let calf = desc.leg(crate::robot::Leg::FR).joints[2];
+        let stand: [f64; NUM_JOINTS] = core::array::from_fn(|j| desc.home.q[j / 3][j % 3]);
+        // Lying: the calves folded against their stops.
+        let mut lying = stand;
+        for c in [2, 5, 8, 11] {
+            lying[c] = calf.lower + 0.02;
+        }
+        for _ in 0..3 {
+            assert_eq!(m.check(&obs(&lying, &dq)), None);
+        }
+        // Standing up arms them; folding one back faults.
+        assert_eq!(m.check(&obs(&stand, &dq)), None);
+        let mut bent = stand;
+        bent[5] = calf.lower + 0.02;
+        assert_eq!(
+            m.check(&obs(&bent, &dq)),
+            Some(Fault::JointLimit {
+                joint: 5,
+                q: calf.lower + 0.02
+            })
+        );
+    }
+
+    #[test]
     fn a_late_plan_is_held_and_an_old_one_damps() {
         let l = SafetyLimits::default();
         assert_eq!(l.plan_use(0.0), PlanUse::Follow);
@@ -472,5 +513,10 @@ mod tests {
             assert!(start[j].qd_des == 0.0 && end[j].qd_des == 0.0);
         }
         assert!(s.done(1.5) && !s.done(1.4));
+        // A calf pressed past its stop: the stand-up starts from the stop.
+        let mut pressed = from;
+        pressed[2] = desc.joint(2).lower - 0.01;
+        let s = StandUp::to_home(&desc, pressed, 1.5);
+        assert_eq!(s.command(0.0)[2].q_des, desc.joint(2).lower);
     }
 }

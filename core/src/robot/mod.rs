@@ -433,8 +433,18 @@ impl RobotDescription {
     /// ground (minus the mean contact-point z). For the Go2 this is about 0.288 m, above the MJCF keyframe's
     /// 0.27 m: in that keyframe the feet start about 18 mm into the floor.
     pub fn home_stand_height(&self) -> f64 {
-        let feet = self.home_feet_base();
-        -(feet[0][2] + feet[1][2] + feet[2][2] + feet[3][2]) / 4.0
+        self.stand_height(&self.home.q)
+    }
+
+    /// Base height at which the feet, at joint angles `q` ([`LEGS`] order) and with the base level, just
+    /// touch flat ground: minus the mean contact-point z. Where a robot that lies or crouches is, from
+    /// its encoders alone.
+    pub fn stand_height(&self, q: &[[f64; JOINTS_PER_LEG]; 4]) -> f64 {
+        let z: f64 = LEGS
+            .iter()
+            .map(|&leg| self.foot_contact(leg, q[leg.index()])[2])
+            .sum();
+        -z / 4.0
     }
 
     /// Whole-body mass, CoM and inertia about that CoM at joint angles `q` ([`LEGS`] order), in the base

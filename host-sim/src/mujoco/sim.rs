@@ -202,6 +202,28 @@ impl TeamSim {
         self.data.forward();
     }
 
+    /// Every robot's legs at joint angles `q` ([`LEGS`] order; e.g. folded, as a Go2 lies), both robots and
+    /// the payload lowered by the home stand height less this pose's
+    /// ([`RobotDescription::stand_height`](tandem_core::robot::RobotDescription::stand_height)): the feet
+    /// just touch the floor and the mounts stay coincident (every body moves by the same height, the
+    /// robots stay level). Everything at rest; kinematics recomputed.
+    pub fn set_leg_pose(&mut self, q: &[[f64; 3]; 4]) {
+        let robot = &self.params.robot;
+        let drop = robot.home_stand_height() - robot.stand_height(q);
+        let qpos = self.data.qpos_mut();
+        for r in &self.robots {
+            qpos[r.root.qpos + 2] -= drop;
+            for leg in LEGS {
+                for (j, &angle) in q[leg.index()].iter().enumerate() {
+                    qpos[r.joint_qpos[leg.motor_index(j)]] = angle;
+                }
+            }
+        }
+        qpos[self.payload.qpos + 2] -= drop;
+        self.data.qvel_mut().fill(0.0);
+        self.data.forward();
+    }
+
     /// One time step ([`SceneParams::timestep`]) with the current torques and applied wrenches.
     pub fn step(&mut self) {
         self.data.step();
