@@ -2,12 +2,17 @@
 //! the simulated Go2s exactly as it would real ones (ReleaseMode RPC, rt/lowstate in, rt/lowcmd out, each
 //! robot on its own domain).
 //!
+//! - Every run starts like two Go2s after ReleaseMode: lying, legs folded (the bridge's default start), and
+//!   the runtime stands them up.
 //! - exp1 end to end with each robot's LiDAR odometry fused: both robots up, the team at the goal and
 //!   holding it for 30 s, `min_h ≥ 0` (MuJoCo's truth) throughout, the estimate within 5 cm; and with the
 //!   pose source dropped mid-run: a hold, never a breach, the estimate's drift on leg odometry bounded. Both
 //!   write the estimate's error over time (CSV and SVG) into `target/e2e/`.
-//! - Faults: a corrupted CRC, a NaN, the bridge killed, the keyboard e-stop and SIGINT each put both robots
-//!   into damping within 20 ms, and nothing panics.
+//! - Faults: a corrupted CRC, a NaN, a frozen robot clock, a tilted trunk, an overheated motor, a motor
+//!   error, lost motor packets, a low battery and the remote's stop in the bridge's states; the bridge
+//!   killed, the keyboard e-stop, SIGINT; and the runtime's own threads (panics, errors, stalls, stale
+//!   plans, failed solves, a NaN torque). Each puts both robots into damping within 20 ms of its
+//!   detection, each detection within its monitor's wait, and nothing panics but what was injected.
 //!
 //! Latencies are asserted in the runtime's own clock (its WBC ticks, from its MCAP log), which a freeze of
 //! the shared machine does not stretch; the wall-clock latency seen on the wire (the bridge's log of the
@@ -294,8 +299,8 @@ fn damped_within(tel: &Telemetry, anchor_ns: f64, what: &str) -> [Value; 2] {
 }
 
 /// The wire's latency from `fault_ns` to the first damping command per robot (`first_damping_ns`), asserted
-/// unless a stall was reported in between.
-fn wire_within(what: &str, fault_ns: f64, first_damping_ns: [f64; 2], stalls: &[&Value]) {
+/// within `wait_s` (the monitor's own wait, 0 for most) plus 20 ms unless a stall was reported in between.
+fn wire_within(what: &str, fault_ns: f64, wait_s: f64, first_damping_ns: [f64; 2], stalls: &[&Value]) {
     for (i, d) in first_damping_ns.iter().enumerate() {
         let latency = (d - fault_ns) * 1e-9;
         eprintln!(
@@ -305,7 +310,7 @@ fn wire_within(what: &str, fault_ns: f64, first_damping_ns: [f64; 2], stalls: &[
         );
         if stalls.is_empty() {
             assert!(
-                latency <= DAMPING_WITHIN_S,
+                latency <= wait_s + DAMPING_WITHIN_S,
                 "{what}: robot {} damping on the wire after {latency} s",
                 i + 1
             );
@@ -334,6 +339,10 @@ fn bridge_damping(log: &[Value], from_ns: f64) -> [f64; 2] {
         f(&cmds[at]["mono_ns"])
     })
 }
+
+/// MuJoCo's payload distance to the goal when a held run stops, at most: measured 2.3–3.5 cm on exp1 and
+/// exp2 (4.3 cm on exp4a), most of it the pose source's drift (1 cm/√m over 5 m: 2.2 cm, one σ).
+const GOAL_REACHED_M: f64 = 0.06;
 
 /// The bridge's run and the runtime's on it, long enough for exp1's 5 m and then 30 s at the goal:
 /// bridge and runtime durations, s.
@@ -402,13 +411,25 @@ fn healthy_run(
         .flat_map(|s| s["trunk_z"].as_array().unwrap().iter().map(f))
         .fold(f64::INFINITY, f64::min);
     eprintln!("lowest trunk while following: {lowest:.3} m");
-    assert!(lowest >= 0.2, "a trunk sank to {lowest} m");
+    // A centimetre under the lowest measured (exp1 0.26–0.28 m, exp2's heavy payload 0.249 m): the trot's
+    // bob passes, a robot sinking under its load does not.
+    let header = log.iter().find(|e| e["event"] == "header").expect("no header");
+    let floor = if header["scenario"] == "exp2" { 0.235 } else { 0.25 };
+    assert!(lowest >= floor, "a trunk sank to {lowest} m (floor {floor} m)");
     let min_h = f(&bridge["min_h_after_first_command_m"]);
     eprintln!("MuJoCo's true min h after the first command: {min_h:.3} m");
     assert!(min_h >= 0.0, "min_h {min_h} m");
     assert_eq!(bridge["robots"][0]["commands_bad"], 0);
     assert_eq!(bridge["robots"][1]["commands_bad"], 0);
-    let goal = &log.iter().find(|e| e["event"] == "header").expect("no header")["goal"];
+    // The robots started on the floor with folded legs, as Go2s after ReleaseMode, and the runtime stood
+    // them up (the lowest trunk while following, above).
+    assert_eq!(header["start"], "lying", "{header}");
+    let lying = &log.iter().find(|e| e["event"] == "state").expect("no state line")["trunk_z"];
+    assert!(
+        lying.as_array().unwrap().iter().all(|z| f(z) < 0.15),
+        "the robots did not start lying: trunks at {lying}"
+    );
+    let goal = &header["goal"];
     let end = &states.last().expect("no state line")["payload_xy"];
     let distance_at_stop = (f(&end[0]) - f(&goal[0])).hypot(f(&end[1]) - f(&goal[1]));
     (estimate_error(tel, &states), distance_at_stop)
@@ -561,9 +582,11 @@ fn exp1_end_to_end_against_the_mujoco_bridge() {
     else {
         return;
     };
+    // Measured 3.3 m (about 11 s of the NMPC's lead at exp1's pace); 2.5 m leaves room for a loaded
+    // machine's late plans, not for a team that stalls.
     let progress = f(&bridge["progress_m"]);
     assert!(
-        progress >= 1.5,
+        progress >= 2.5,
         "the payload advanced only {progress} m toward the goal"
     );
     pose_source_kept(&summary, 150);
@@ -593,7 +616,7 @@ fn exp1_reached_and_held_for_30_s_with_the_pose_source() {
     assert!(end - hold >= 30.0, "held for only {} s", end - hold);
     eprintln!("MuJoCo's payload is {distance_at_stop:.3} m from the goal at the stop");
     assert!(
-        distance_at_stop < 0.10,
+        distance_at_stop < GOAL_REACHED_M,
         "the payload is {distance_at_stop} m from the goal at the stop"
     );
 
@@ -620,7 +643,7 @@ fn exp2s_heavy_payload_reached_and_held() {
     assert_eq!(summary["hold_reason"], "goal", "{summary}");
     eprintln!("MuJoCo's payload is {distance_at_stop:.3} m from the goal at the stop");
     assert!(
-        distance_at_stop < 0.10,
+        distance_at_stop < GOAL_REACHED_M,
         "the payload is {distance_at_stop} m from the goal at the stop"
     );
 }
@@ -703,10 +726,22 @@ fn a_pose_source_dropped_mid_run_ends_in_a_hold_never_in_a_breach() {
     );
 }
 
-/// A fault injected by the bridge into robot `robot`'s states at simulated time 3 s: the team walks then,
-/// and the first obstacle is still ahead (passing it at 4–5 s, where a runtime late on its plans can fall
-/// on this machine, is the exp1 run's test, not this one's).
-fn injected(flag: &str, robot: &str, domains: [u16; 2], kind: &str) {
+/// The robot loop's period (s): the runtime's default 500 Hz.
+const PERIOD_S: f64 = 0.002;
+
+/// A fault injected by the bridge (`--fault FAULT@3`) into robot `robot`'s states at simulated time 3 s:
+/// the team walks then, and the first obstacle is still ahead (passing it at 4–5 s, where a runtime late
+/// on its plans can fall on this machine, is the exp1 run's test, not this one's).
+///
+/// The runtime's monitor names the fault `kind` for that robot, the other robot stops with the team;
+/// asserted, each from the injection (the bridge's `mono_ns` before it wrote the state):
+/// - in the runtime's clock, the fault within `detect_s` (the monitor's own wait: 0 for what one state
+///   shows, the frozen clock's 10 ms, the lost counts' window) plus two periods — the state's arrival and
+///   the tick that reads it — of the robot's first tick after the injection, and both robots damping
+///   within 20 ms of the fault, each in its loop's clock;
+/// - on the wire (the bridge's command log), both robots' damping within `detect_s` + 20 ms, unless a
+///   stall was reported in the window.
+fn injected(fault: &str, robot: usize, domains: [u16; 2], kind: &str, detect_s: f64) {
     let Some(bin) = bridge_bin() else { return };
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut run = start(
@@ -715,42 +750,105 @@ fn injected(flag: &str, robot: &str, domains: [u16; 2], kind: &str) {
         domains,
         (7.0, 5.0),
         STALE_MS_UNTESTED,
-        &[flag, "3", "--fault-robot", robot],
+        &[
+            "--fault",
+            &format!("{fault}@3"),
+            "--fault-robot",
+            &robot.to_string(),
+        ],
     );
     let (summary, tel) = finish_runtime(&mut run, Duration::from_secs(60));
     let (_, log) = finish_bridge(&mut run, Duration::from_secs(60));
-    let (i, fault) = tel.first_fault();
-    assert_eq!(
-        i + 1,
-        robot.parse::<usize>().unwrap(),
-        "the first fault is not the injected one: {fault}"
-    );
-    assert_eq!(fault["fault"]["what"], kind, "{fault}");
+    assert_eq!(summary["records_dropped"], 0, "{summary}");
+    let (i, tripped) = tel.first_fault();
+    assert_eq!(i + 1, robot, "the first fault is not the injected one: {tripped}");
+    assert_eq!(tripped["fault"]["what"], kind, "{tripped}");
     assert_eq!(summary["robots"][i]["fault"], kind);
     assert_eq!(summary["robots"][1 - i]["fault"], "stop");
-    damped_within(&tel, f(&fault["mono_ns"]), kind);
 
     let inject = log
         .iter()
         .find(|e| e["event"] == "fault")
         .unwrap_or_else(|| panic!("the bridge logged no injection"));
+    assert_eq!(inject["kind"], fault, "{inject}");
     let inject_ns = f(&inject["mono_ns"]);
     let first = bridge_damping(&log, inject_ns);
     let mut stalls = tel.stalls_between(inject_ns, first[0].max(first[1]));
     stalls.extend(log.iter().filter(|e| {
         e["event"] == "stall" && (inject_ns..=first[0].max(first[1]) + 0.2e9).contains(&f(&e["mono_ns"]))
     }));
-    wire_within(kind, inject_ns, first, &stalls);
+    let anchor = tel.wbc[i]
+        .iter()
+        .find(|r| f(&r["mono_ns"]) >= inject_ns)
+        .unwrap_or_else(|| panic!("{kind}: robot {robot} has no tick after the injection"));
+    let detected = f(&tripped["t"]) - f(&anchor["t"]);
+    eprintln!(
+        "{kind}: detected {:.1} ms after the injection (robot {robot}'s clock; the monitor waits {:.1} ms)",
+        detected * 1e3,
+        detect_s * 1e3
+    );
+    if stalls.is_empty() {
+        assert!(
+            (-1e-9..=detect_s + 2.0 * PERIOD_S + 1e-9).contains(&detected),
+            "{kind}: detected {detected} s after the injection"
+        );
+    } else {
+        eprintln!("{kind}: detection not asserted: stalls reported in the window: {stalls:?}");
+    }
+    damped_within(&tel, f(&tripped["mono_ns"]), kind);
+    wire_within(kind, inject_ns, detect_s, first, &stalls);
 }
 
 #[test]
 fn a_corrupted_crc_damps_the_team_within_20_ms() {
-    injected("--corrupt-crc-at", "1", [83, 84], "crc_mismatch");
+    injected("corrupt_crc", 1, [83, 84], "crc_mismatch", 0.0);
 }
 
 #[test]
 fn a_nan_damps_the_team_within_20_ms() {
-    injected("--nan-at", "2", [85, 86], "non_finite");
+    injected("nan", 2, [85, 86], "non_finite", 0.0);
+}
+
+/// A robot clock that stops while its states keep coming with good checksums, at the real 10 ms threshold
+/// (`safety.frozen_tick_ms`). This machine's freezes cannot trip it falsely: a frozen bridge sends no
+/// states, and a frozen runtime reads the queued ones, whose clocks advance.
+#[test]
+fn a_frozen_robot_clock_damps_the_team() {
+    injected("frozen_tick", 1, [95, 96], "frozen_tick", 0.010);
+}
+
+/// The IMU reads the trunk tilted 0.9 rad, past the 0.7 rad limit: a fall as the robot sees it.
+#[test]
+fn a_tilted_trunk_damps_the_team() {
+    injected("tilt", 2, [97, 98], "tilt", 0.0);
+}
+
+#[test]
+fn an_overheated_motor_damps_the_team() {
+    injected("hot_motor", 1, [99, 100], "motor_temperature", 0.0);
+}
+
+#[test]
+fn a_motor_error_damps_the_team() {
+    injected("motor_error", 2, [101, 102], "motor_error", 0.0);
+}
+
+/// Motor 0 loses a packet every state: 51 lost states past the 50 a second limit, and up to twice that
+/// when the monitor's one-second window restarts among them.
+#[test]
+fn a_motor_losing_packets_damps_the_team() {
+    injected("motor_lost", 1, [103, 104], "motor_lost", 2.0 * 51.0 * PERIOD_S);
+}
+
+#[test]
+fn a_low_battery_damps_the_team() {
+    injected("battery_low", 2, [105, 106], "battery", 0.0);
+}
+
+/// L2 + B held on the robot's own remote, Unitree's passive-state combination.
+#[test]
+fn the_remotes_stop_damps_the_team() {
+    injected("remote_stop", 1, [107, 108], "remote_stop", 0.0);
 }
 
 /// Waits until the runtime's NMPC has led for a while (the bridge's simulated time past `t`).
@@ -886,7 +984,7 @@ fn killing_the_bridge_damps_the_team_within_20_ms() {
         damped_within(&tel, f(&last_state["mono_ns"]), "bridge killed");
         let first = first.map(|t| t.expect("the test's reader saw no damping command"));
         let stalls = tel.stalls_between(kill_ns, first[0].max(first[1]));
-        wire_within("bridge killed", kill_ns, first, &stalls);
+        wire_within("bridge killed", kill_ns, 0.0, first, &stalls);
         return;
     }
     panic!("five runs in a row tripped the stale check before the kill");
@@ -983,7 +1081,7 @@ fn wire_damped_after(tel: &Telemetry, log: &[Value], fault_ns: f64, what: &str) 
     stalls.extend(log.iter().filter(|e| {
         e["event"] == "stall" && (fault_ns..=first[0].max(first[1]) + 0.2e9).contains(&f(&e["mono_ns"]))
     }));
-    wire_within(what, fault_ns, first, &stalls);
+    wire_within(what, fault_ns, 0.0, first, &stalls);
 }
 
 /// A robot loop that panics: the supervisor stops the team, the other robot damps within a tick, and the

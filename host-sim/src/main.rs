@@ -223,12 +223,15 @@ enum Command {
         /// Output folder (default: out/bridge/<scenario name>).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Fault injection: one LowState with a wrong CRC at this simulated time (s).
-        #[arg(long, value_name = "T")]
-        corrupt_crc_at: Option<f64>,
-        /// Fault injection: one LowState with a NaN in motor 0's q (CRC over it) at this simulated time (s).
-        #[arg(long, value_name = "T")]
-        nan_at: Option<f64>,
+        /// Where the robots start: `lying` (legs folded, as a Go2 after StandDown and ReleaseMode) or
+        /// `standing` (the sport mode's stand).
+        #[arg(long, default_value = "lying")]
+        start: String,
+        /// Fault injection into the fault robot's states from simulated time T (s), repeatable:
+        /// corrupt_crc and nan strike one state; frozen_tick, tilt, hot_motor, motor_error, motor_lost,
+        /// battery_low and remote_stop last.
+        #[arg(long, value_name = "KIND@T")]
+        fault: Vec<String>,
         /// The robot the faults go to.
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
         fault_robot: u8,
@@ -480,8 +483,8 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             released,
             duration,
             out: dir,
-            corrupt_crc_at,
-            nan_at,
+            start,
+            fault,
             fault_robot,
             pose_rate,
             pose_latency_ms,
@@ -491,7 +494,7 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
         } => {
             use std::sync::atomic::{AtomicBool, Ordering};
             use std::sync::Arc;
-            use tandem_sim::mujoco::bridge::{Bridge, BridgeOptions, PoseFault};
+            use tandem_sim::mujoco::bridge::{Bridge, BridgeOptions, PoseFault, StateFault};
             use tandem_sim::mujoco::lio::LioParams;
             anyhow::ensure!(plant == "mujoco", "--plant: the bridge runs `mujoco` only, got `{plant}`");
             let domains: [u16; tandem_core::model::team::ROBOTS] = domains
@@ -508,13 +511,18 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
                 .map(|f| f.parse::<PoseFault>())
                 .transpose()
                 .map_err(anyhow::Error::msg)?;
+            let faults = fault
+                .iter()
+                .map(|f| StateFault::parse(f))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(anyhow::Error::msg)?;
             let opts = BridgeOptions {
                 domains,
                 duration_s: duration,
                 out: dir.unwrap_or_else(|| Path::new("out").join("bridge").join(&sc.name)),
                 released,
-                corrupt_crc_at,
-                nan_at,
+                start: start.parse().map_err(anyhow::Error::msg)?,
+                faults,
                 fault_robot: usize::from(fault_robot - 1),
                 lio,
                 pose_fault,

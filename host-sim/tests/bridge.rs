@@ -10,12 +10,16 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use tandem_core::control::health::tilt;
 use tandem_core::robot::{RobotDescription, LEGS};
-use tandem_core::wire::go2::{LowCmd, LowState, HEAD, LEVEL_LOW};
+use tandem_core::wire::go2::{LowCmd, LowState, Remote, HEAD, LEVEL_LOW};
 use tandem_core::wire::pose::PoseSample;
 use tandem_dds::pose::{PoseKind, PoseReader, ROBOT_ODOM_TOPIC};
 use tandem_dds::{monotonic_ns, participant, ControllerLink};
-use tandem_sim::mujoco::bridge::{BridgeSummary, EndedBy};
+use tandem_sim::mujoco::bridge::{
+    BridgeSummary, EndedBy, FAULT_BATTERY_PERCENT, FAULT_MOTOR_ERROR, FAULT_TEMPERATURE_C, FAULT_TILT_RAD,
+    LYING_Q, MOTOR_TEMPERATURE_C,
+};
 
 /// Only a guard against a hung bridge, far beyond any run here.
 const HANG_GUARD: Duration = Duration::from_secs(120);
@@ -139,6 +143,8 @@ fn released_robots_publish_states_and_sink_under_damping() {
     let mut links = parts.each_ref().map(|p| ControllerLink::on(p).unwrap());
     let mut bridge = Bridge::spawn(&[
         "--released",
+        "--start",
+        "standing",
         "--duration",
         "3",
         "--domains",
@@ -288,10 +294,12 @@ fn faults_are_injected_once_and_sport_mode_ignores_commands() {
         "60",
         "--domains",
         "63,64",
-        "--corrupt-crc-at",
-        "1.0",
-        "--nan-at",
-        "1.5",
+        "--start",
+        "standing",
+        "--fault",
+        "corrupt_crc@1.0",
+        "--fault",
+        "nan@1.5",
         "--fault-robot",
         "2",
         "--out",
@@ -544,7 +552,16 @@ fn a_scenario_push_comes_at_its_time_plus_the_offset() {
     )
     .unwrap();
     let out = dir.path().join("out");
-    let args = ["--domains", "93,94", "--duration", "1.2", "--push-offset", "0.3"];
+    let args = [
+        "--domains",
+        "93,94",
+        "--duration",
+        "1.2",
+        "--push-offset",
+        "0.3",
+        "--start",
+        "standing",
+    ];
     let bridge = Bridge::spawn_scenario(
         &scenario,
         &[&args[..], &["--out", out.to_str().unwrap()]].concat(),
@@ -581,6 +598,10 @@ fn bad_flags_are_refused_by_name() {
         ("--pose-rate", "0"),
         ("--pose-latency-ms", "-5"),
         ("--push-offset", "-1"),
+        ("--fault", "bogus@1"),
+        ("--fault", "tilt@-1"),
+        ("--fault", "tilt"),
+        ("--start", "sitting"),
     ] {
         let dir = tempfile::tempdir().unwrap();
         // `--flag=value`: a value starting with `-` would read as another flag.
@@ -590,4 +611,165 @@ fn bad_flags_are_refused_by_name() {
         assert!(!out.status.success(), "{flag} {value} accepted");
         assert!(stderr.contains(flag), "{flag} {value}: {stderr}");
     }
+}
+
+/// The default start: both robots on the floor with folded legs — the joints at [`LYING_Q`], all four feet
+/// carrying weight in MuJoCo's contacts, the trunk where the kinematics puts a base whose feet touch the
+/// floor (`stand_height`), held there through sport mode. And the lasting faults, into robot 1's states
+/// from their times: each state from then on carries its fault (and a right CRC), none before; robot 2's
+/// states stay healthy.
+#[test]
+fn robots_start_lying_and_lasting_faults_strike_every_state_from_their_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let out: PathBuf = dir.path().join("bridge");
+    let parts = [67, 68].map(|d| participant(d, Ipv4Addr::LOCALHOST).unwrap());
+    let mut links = parts.each_ref().map(|p| ControllerLink::on(p).unwrap());
+    let faults = [
+        ("tilt", 0.4),
+        ("hot_motor", 0.5),
+        ("motor_error", 0.6),
+        ("battery_low", 0.7),
+        ("remote_stop", 0.8),
+        ("frozen_tick", 1.0),
+        ("motor_lost", 1.1),
+    ];
+    let mut args: Vec<String> = ["--duration", "1.6", "--domains", "67,68", "--fault-robot", "1"]
+        .map(String::from)
+        .to_vec();
+    for (kind, at) in faults {
+        args.extend(["--fault".into(), format!("{kind}@{at}")]);
+    }
+    args.extend(["--out".into(), out.to_str().unwrap().into()]);
+    let mut bridge = Bridge::spawn(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut states: [Vec<LowState>; 2] = Default::default();
+    let start = Instant::now();
+    loop {
+        let running = bridge.running();
+        for i in 0..2 {
+            while let Some(s) = links[i].try_take().unwrap() {
+                states[i].push(s);
+            }
+        }
+        if !running {
+            break;
+        }
+        assert!(start.elapsed() < HANG_GUARD, "the bridge hangs");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let (lines, _) = bridge.finish(&out);
+    // When each struck, in simulated ms (the state's tick stops at 1000 with the clock).
+    let struck: Vec<(&str, u64)> = events(&lines, "fault")
+        .map(|f| {
+            (
+                f["kind"].as_str().unwrap(),
+                (f["t"].as_f64().unwrap() * 1e3).round() as u64,
+            )
+        })
+        .collect();
+    let expected: Vec<(&str, u64)> = faults.iter().map(|&(k, at)| (k, (at * 1e3) as u64)).collect();
+    assert_eq!(struck, expected);
+
+    // Lying: folded joints, every foot loaded, the trunk at the folded legs' height.
+    let d = RobotDescription::go2();
+    let lying_z = d.stand_height(&[LYING_Q; 4]);
+    for i in 0..2 {
+        assert!(
+            states[i][0].tick < 300,
+            "robot {}: first state at tick {}",
+            i + 1,
+            states[i][0].tick
+        );
+        for s in &states[i] {
+            assert!(s.crc_ok(), "robot {} tick {}: bad CRC", i + 1, s.tick);
+            for j in 0..12 {
+                let e = f64::from(s.motor_state[j].q) - LYING_Q[j % 3];
+                assert!(
+                    e.abs() < 0.1,
+                    "robot {} tick {}: motor {j} {e:+.3} rad off the lying pose",
+                    i + 1,
+                    s.tick
+                );
+            }
+            if s.tick >= 100 {
+                assert!(
+                    s.foot_force.iter().all(|&f| f > 5),
+                    "robot {} tick {}: feet {:?}",
+                    i + 1,
+                    s.tick,
+                    s.foot_force
+                );
+            }
+        }
+    }
+    // MuJoCo's contacts hold each trunk where our kinematics puts a level base whose feet touch the floor
+    // at the joint angles it reports (the hold's PD lets the legs sag a little under the payload), and it
+    // stays low: nothing stands it up.
+    let mut compared = 0;
+    for state in events(&lines, "state").filter(|l| (0.1..1.0).contains(&l["t"].as_f64().unwrap())) {
+        let tick = (state["t"].as_f64().unwrap() * 1e3).round() as u32;
+        for i in 0..2 {
+            let Some(s) = states[i].iter().find(|s| s.tick == tick) else {
+                continue;
+            };
+            let q: [[f64; 3]; 4] =
+                core::array::from_fn(|l| core::array::from_fn(|j| f64::from(s.motor_state[3 * l + j].q)));
+            let (z, kinematic) = (state["trunk_z"][i].as_f64().unwrap(), d.stand_height(&q));
+            assert!(
+                (z - kinematic).abs() < 0.005,
+                "robot {} tick {tick}: trunk at {z:.4} m, its legs' height {kinematic:.4} m",
+                i + 1
+            );
+            assert!(z < lying_z + 0.01, "robot {} rose to {z:.4} m lying", i + 1);
+            compared += 1;
+        }
+    }
+    assert!(compared > 100, "{compared} trunk heights compared");
+
+    // Robot 2 is healthy throughout; robot 1 from each fault's time on.
+    let healthy = |s: &LowState| {
+        tilt(&s.imu_state.quaternion.map(f64::from)) < 0.05
+            && s.motor_state[..12]
+                .iter()
+                .all(|m| m.temperature == MOTOR_TEMPERATURE_C && m.reserve[0] == 0)
+            && s.bms_state.soc == 100
+            && Remote::decode(&s.wireless_remote) == Remote::default()
+    };
+    assert!(states[1].iter().all(healthy));
+    let before: Vec<&LowState> = states[0].iter().filter(|s| s.tick < 400).collect();
+    assert!(before.len() > 100 && before.iter().all(|s| healthy(s)));
+    let (mut frozen, mut lost) = (0, Vec::new());
+    for s in states[0].iter().filter(|s| s.tick >= 400) {
+        let t = s.tick;
+        let angle = tilt(&s.imu_state.quaternion.map(f64::from));
+        assert!((angle - FAULT_TILT_RAD).abs() < 0.05, "tick {t}: tilt {angle}");
+        let rpy_roll = f64::from(s.imu_state.rpy[0]);
+        assert!(
+            (rpy_roll.abs() - FAULT_TILT_RAD).abs() < 0.05,
+            "tick {t}: rpy roll {rpy_roll}"
+        );
+        let m = &s.motor_state[0];
+        assert_eq!(m.temperature == FAULT_TEMPERATURE_C, t >= 500, "tick {t}");
+        assert_eq!(m.reserve[0] == FAULT_MOTOR_ERROR, t >= 600, "tick {t}");
+        assert_eq!(s.bms_state.soc == FAULT_BATTERY_PERCENT, t >= 700, "tick {t}");
+        assert_eq!(Remote::decode(&s.wireless_remote).stop(), t >= 800, "tick {t}");
+        assert!(t <= 1000, "tick {t} after the clock froze at 1000");
+        frozen += usize::from(t == 1000);
+        lost.push(m.lost);
+    }
+    // The lost count is 0 until 1.1 s, then rises by one a state (the states after that are the last
+    // 0.5 s of the run, at 500 Hz; the reader may miss a few).
+    let rising: Vec<u32> = lost.iter().copied().skip_while(|&n| n == 0).collect();
+    assert!(rising.len() > 200, "{} states with lost packets", rising.len());
+    assert!(
+        rising.windows(2).all(|w| w[1] > w[0]),
+        "lost counts not rising: {rising:?}"
+    );
+    let last = *rising.last().unwrap();
+    assert!(
+        last as usize >= rising.len() && last < 260,
+        "{last} lost after {} states",
+        rising.len()
+    );
+    // The stream goes on at its rate with the clock stopped: 0.6 s of states at 500 Hz.
+    assert!(frozen > 200, "{frozen} states with the frozen tick");
 }

@@ -303,6 +303,17 @@ impl Remote {
         }
     }
 
+    /// The 40 bytes [`Remote::decode`] reads back: `head` zero, the idle bytes zero. What a simulated
+    /// robot forwards from its remote.
+    pub fn encode(&self) -> [u8; 40] {
+        let mut raw = [0u8; 40];
+        raw[2..4].copy_from_slice(&self.buttons.to_le_bytes());
+        for (k, v) in [self.lx, self.rx, self.ry, self.l2, self.ly].iter().enumerate() {
+            raw[4 + 4 * k..8 + 4 * k].copy_from_slice(&v.to_le_bytes());
+        }
+        raw
+    }
+
     /// Whether the stop combination is held.
     pub fn stop(&self) -> bool {
         self.buttons & Remote::STOP == Remote::STOP

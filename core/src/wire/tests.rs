@@ -216,6 +216,8 @@ fn the_remote_reads_as_unitrees_sdk_lays_it_out() {
     let r = Remote::decode(&raw);
     assert_eq!((r.buttons, r.lx, r.ly, r.rx), (0x0220, 0.5, -1.0, 0.0));
     assert!(r.stop());
+    // Encoding lays the fields out where the hand-written bytes put them.
+    assert_eq!(r.encode(), raw);
     raw[2..4].copy_from_slice(&Remote::L2.to_le_bytes());
     assert!(!Remote::decode(&raw).stop());
 }

@@ -5,18 +5,25 @@
 //!
 //! # What a robot does
 //!
-//! - **Sport mode** until [`Bridge::release`]: the bridge holds the robot standing with a joint PD to the
-//!   home pose ([`HOLD_KP`], [`HOLD_KD`]), its stand-in for the Go2's built-in controller, and ignores (but
+//! - **Its start** (`--start`): `lying` (the default) is a Go2 after its operator's StandDown and
+//!   ReleaseMode — on the floor, legs folded at [`LYING_Q`], the calves near their limit, the payload
+//!   lowered with the trunks — from where the runtime must stand it up; `standing` is the sport mode's
+//!   stand at the home pose.
+//! - **Sport mode** until [`Bridge::release`]: the bridge holds the robot in its start posture with a
+//!   joint PD ([`HOLD_KP`], [`HOLD_KD`]), its stand-in for the Go2's built-in controller, and ignores (but
 //!   counts) low-level commands. Each robot serves the `motion_switcher` RPC on its domain
 //!   ([`MotionSwitcherServer`]): CheckMode reports the mode, ReleaseMode releases the robot (logged as
 //!   `rpc` and `release` events); `--released` releases both robots at the start.
 //! - **Released**: every MuJoCo step applies the robot's latest valid `LowCmd` per motor with the motor
 //!   drivers' law (see [`motor_torque`]), clipped to the description's torque limits. Until a released
 //!   robot's first valid command arrives there is nothing to apply and the hold stays on, so a robot
-//!   released before its controller speaks stands instead of collapsing (a real Go2 released while standing
-//!   would drop: its controller is expected to command right after releasing). The latest command stays
+//!   released before its controller speaks keeps its posture instead of collapsing (a real Go2 released
+//!   while standing would drop: its controller is expected to command right after releasing). The latest command stays
 //!   applied until the next one, however old.
 //! - A command with a bad CRC or a non-finite motor field is ignored and counted as bad.
+//! - **Faults** (`--fault KIND@T`, repeatable, into `--fault-robot`'s states from simulated time `T`): see
+//!   [`StateFault`]. Each is logged as a `fault` event at the state it first strikes, its `mono_ns` taken
+//!   before that state is written.
 //! - **LiDAR odometry**: each robot publishes its trunk's pose as `nav_msgs/Odometry` on
 //!   `rt/utlidar/robot_odom` (the Go2's topic, on the robot's domain), with the rate, latency, noise and
 //!   drift of [`super::lio`] (`--pose-rate`, `--pose-latency-ms`), from MuJoCo's truth, the noise seeded
@@ -37,8 +44,10 @@
 //!
 //! # What a `LowState` holds
 //!
-//! `head`, `level_flag` (low level), `tick` = simulated time in ms, the 12 motors' `q`, `dq` and `tau_est`
-//! (the torque applied in the last step, after clipping), the IMU (trunk frame: quaternion `w, x, y, z`
+//! `head`, `level_flag` (low level), `tick` = simulated time in ms, the 12 motors' `q`, `dq`, `tau_est`
+//! (the torque applied in the last step, after clipping) and `temperature` (a steady
+//! [`MOTOR_TEMPERATURE_C`]: no thermal model), the battery's `soc` (100 %: no battery model), the remote's
+//! bytes (nothing pressed), the IMU (trunk frame: quaternion `w, x, y, z`
 //! trunk → world, gyroscope = angular velocity in trunk axes, `rpy` = ZYX roll, pitch, yaw, accelerometer =
 //! specific force `Rᵀ (a − g)`, +9.81 m/s² up at rest, where `a` is the finite difference of the trunk
 //! frame origin's world velocity over the 2 ms since the previous publication — MuJoCo's integrated
@@ -76,13 +85,13 @@ use std::time::{Duration, Instant};
 use anyhow::{ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
-use tandem_core::math::rotation::zyx_angles;
+use tandem_core::math::rotation::{from_quaternion, zyx_angles};
 use tandem_core::math::vec3::{self, V3};
 use tandem_core::model::barrier::{min_h_body, CbfParams};
 use tandem_core::model::team::{state_offset, BODIES, NX, PAYLOAD, ROBOTS};
 use tandem_core::robot::{LEGS, NUM_JOINTS};
 use tandem_core::wire::go2::{
-    LowCmd, LowState, MotorCmd, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F, VEL_STOP_F,
+    LowCmd, LowState, MotorCmd, Remote, HEAD, LEVEL_LOW, MODE_SERVO, POS_STOP_F, VEL_STOP_F,
 };
 use tandem_core::wire::pose::Odometry;
 use tandem_dds::pose::{PoseWriter, ROBOT_ODOM_TOPIC};
@@ -107,6 +116,150 @@ pub const PUBLISH_PERIOD_S: f64 = 0.002;
 pub const LOG_PERIOD_S: f64 = 0.01;
 /// Falling behind the wall clock by more than this is a stall, not a delay to catch up on.
 pub const STALL_THRESHOLD: Duration = Duration::from_millis(20);
+/// A lying Go2's joint angles (hip, thigh, calf), every leg: the folded pose Unitree's low-level stand
+/// example starts from and returns to (rad; its calf 0.07 rad off the −2.72 rad limit).
+pub const LYING_Q: [f64; 3] = [0.0, 1.36, -2.65];
+/// Every motor's temperature while nothing is wrong (°C).
+pub const MOTOR_TEMPERATURE_C: u8 = 40;
+/// What the faults of [`StateFault`] report: a tilt of the IMU (rad, about the trunk's x axis; the
+/// runtime faults past 0.7), a motor's temperature (°C; past 85), its error word, the battery (%; below
+/// 10).
+pub const FAULT_TILT_RAD: f64 = 0.9;
+pub const FAULT_TEMPERATURE_C: u8 = 95;
+pub const FAULT_MOTOR_ERROR: u32 = 0x1;
+pub const FAULT_BATTERY_PERCENT: u8 = 5;
+
+/// Where the robots are at the start (`--start`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    /// On the floor with folded legs ([`LYING_Q`]), as after StandDown and ReleaseMode.
+    Lying,
+    /// Standing at the home pose, as in sport mode.
+    Standing,
+}
+
+impl std::str::FromStr for Start {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "lying" => Ok(Start::Lying),
+            "standing" => Ok(Start::Standing),
+            _ => Err(format!("--start: expected `lying` or `standing`, got `{s}`")),
+        }
+    }
+}
+
+/// A fault of a robot's `LowState` stream (`--fault KIND@T`). The first two strike one state; the others
+/// last from `T` to the end, as the condition would on a robot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StateFault {
+    /// `corrupt_crc`: one state with a wrong CRC.
+    CorruptCrc,
+    /// `nan`: one state with a NaN in motor 0's `q` (and a CRC over it).
+    Nan,
+    /// `frozen_tick`: `tick` stops at its value at `T` (the readings go on; the CRC is right): a sensor
+    /// stream whose clock froze, or one replayed.
+    FrozenTick,
+    /// `tilt`: the IMU's orientation (`quaternion`, `rpy`) reads [`FAULT_TILT_RAD`] rolled: a tilted or
+    /// loosened IMU, or a fall as the IMU sees it.
+    Tilt,
+    /// `hot_motor`: motor 0 reports [`FAULT_TEMPERATURE_C`].
+    HotMotor,
+    /// `motor_error`: motor 0's error word (its first reserved word) reads [`FAULT_MOTOR_ERROR`].
+    MotorError,
+    /// `motor_lost`: motor 0's lost-packet counter rises by one every state (500 a second; the runtime
+    /// faults past 50 in a second).
+    MotorLost,
+    /// `battery_low`: the battery reports [`FAULT_BATTERY_PERCENT`].
+    BatteryLow,
+    /// `remote_stop`: the remote's stop combination (L2 + B, [`Remote::STOP`]) is held.
+    RemoteStop,
+}
+
+impl StateFault {
+    /// Every kind, by its name on the command line and in the log.
+    pub const ALL: [(StateFault, &'static str); 9] = [
+        (StateFault::CorruptCrc, "corrupt_crc"),
+        (StateFault::Nan, "nan"),
+        (StateFault::FrozenTick, "frozen_tick"),
+        (StateFault::Tilt, "tilt"),
+        (StateFault::HotMotor, "hot_motor"),
+        (StateFault::MotorError, "motor_error"),
+        (StateFault::MotorLost, "motor_lost"),
+        (StateFault::BatteryLow, "battery_low"),
+        (StateFault::RemoteStop, "remote_stop"),
+    ];
+
+    pub fn name(self) -> &'static str {
+        StateFault::ALL
+            .iter()
+            .find(|(k, _)| *k == self)
+            .map_or("", |(_, name)| name)
+    }
+
+    /// It strikes one state only.
+    fn once(self) -> bool {
+        matches!(self, StateFault::CorruptCrc | StateFault::Nan)
+    }
+
+    /// `KIND@T`: a kind of [`StateFault::ALL`] from simulated time `T` (s).
+    pub fn parse(s: &str) -> Result<(StateFault, f64), String> {
+        let kinds = || StateFault::ALL.map(|(_, n)| n).join(", ");
+        let (kind, at) = s
+            .split_once('@')
+            .ok_or_else(|| format!("--fault: expected KIND@T (T in s), got `{s}`; kinds: {}", kinds()))?;
+        let kind = StateFault::ALL
+            .iter()
+            .find(|(_, n)| *n == kind)
+            .map(|(k, _)| *k)
+            .ok_or_else(|| format!("--fault: no fault `{kind}`; kinds: {}", kinds()))?;
+        match at.parse::<f64>() {
+            Ok(t) if t.is_finite() && t >= 0.0 => Ok((kind, t)),
+            _ => Err(format!(
+                "--fault {}: T must be a time ≥ 0 s, got `{at}`",
+                kind.name()
+            )),
+        }
+    }
+
+    /// Puts the fault into state `st`'s fields (`corrupt_crc` has none: it is the CRC); `since` is the tick
+    /// of the first state it struck (where the clock froze), `strikes` the states it struck before this
+    /// one. The CRC is the caller's.
+    fn strike(self, st: &mut LowState, since: u32, strikes: u32) {
+        match self {
+            StateFault::CorruptCrc => {}
+            StateFault::Nan => st.motor_state[0].q = f32::NAN,
+            StateFault::FrozenTick => st.tick = since,
+            StateFault::MotorLost => st.motor_state[0].lost = strikes + 1,
+            StateFault::Tilt => {
+                let imu = &mut st.imu_state;
+                let q = imu.quaternion.map(f64::from);
+                let (s, c) = (0.5 * FAULT_TILT_RAD).sin_cos();
+                // q ⊗ (c, s, 0, 0): the trunk frame rolled about its own x axis.
+                let tilted = [
+                    q[0] * c - q[1] * s,
+                    q[1] * c + q[0] * s,
+                    q[2] * c + q[3] * s,
+                    q[3] * c - q[2] * s,
+                ];
+                imu.quaternion = tilted.map(|v| v as f32);
+                let [w, x, y, z] = tilted;
+                let r = from_quaternion([x, y, z, w]);
+                imu.rpy = zyx_angles(&r).map(|v| v as f32).into();
+            }
+            StateFault::HotMotor => st.motor_state[0].temperature = FAULT_TEMPERATURE_C,
+            StateFault::MotorError => st.motor_state[0].reserve[0] = FAULT_MOTOR_ERROR,
+            StateFault::BatteryLow => st.bms_state.soc = FAULT_BATTERY_PERCENT,
+            StateFault::RemoteStop => {
+                st.wireless_remote = Remote {
+                    buttons: Remote::STOP,
+                    ..Remote::default()
+                }
+                .encode();
+            }
+        }
+    }
+}
 
 /// What `tandem-sim bridge` is asked to do.
 #[derive(Clone, Debug)]
@@ -119,10 +272,10 @@ pub struct BridgeOptions {
     pub out: PathBuf,
     /// Start with both robots released (low-level commands applied from the start).
     pub released: bool,
-    /// Send one `LowState` with a wrong CRC at the first publication at or after this simulated time.
-    pub corrupt_crc_at: Option<f64>,
-    /// Send one `LowState` with a NaN in motor 0's `q` (and a CRC over it) at or after this time.
-    pub nan_at: Option<f64>,
+    /// Where the robots start.
+    pub start: Start,
+    /// The faults of the fault robot's states and the simulated times they begin at (s).
+    pub faults: Vec<(StateFault, f64)>,
     /// The robot the faults are injected into, 0 or 1.
     pub fault_robot: usize,
     /// Both robots' LiDAR odometry.
@@ -224,18 +377,14 @@ pub struct Stalls {
     pub longest_s: f64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum FaultKind {
-    Nan,
-    CorruptCrc,
-}
-
 #[derive(Clone, Copy, Debug)]
 struct Fault {
-    kind: FaultKind,
+    kind: StateFault,
     at: f64,
     robot: usize,
-    done: bool,
+    /// The tick of the first state it struck, once it has, and how many it struck.
+    struck: Option<u32>,
+    strikes: u32,
 }
 
 /// One simulated robot's DDS end and bookkeeping.
@@ -270,7 +419,8 @@ struct Robot {
 pub struct Bridge {
     sim: TeamSim,
     robots: [Robot; ROBOTS],
-    home: [f64; NUM_JOINTS],
+    /// The sport mode's posture: the start's joint angles, SDK order.
+    hold: [f64; NUM_JOINTS],
     limits: [f64; NUM_JOINTS],
     cbf: CbfParams,
     obstacles: Vec<[f64; 2]>,
@@ -324,35 +474,37 @@ impl Bridge {
         ensure!(opts.fault_robot < ROBOTS, "--fault-robot must be 1 or 2");
         opts.lio.check().map_err(anyhow::Error::msg)?;
         let mut faults = Vec::new();
-        for (kind, at, flag) in [
-            (FaultKind::Nan, opts.nan_at, "--nan-at"),
-            (FaultKind::CorruptCrc, opts.corrupt_crc_at, "--corrupt-crc-at"),
-        ] {
-            if let Some(at) = at {
-                ensure!(
-                    at.is_finite() && at >= 0.0,
-                    "{flag} must be a time ≥ 0 s, got {at}"
-                );
-                faults.push(Fault {
-                    kind,
-                    at,
-                    robot: opts.fault_robot,
-                    done: false,
-                });
-            }
+        for &(kind, at) in &opts.faults {
+            ensure!(
+                at.is_finite() && at >= 0.0,
+                "--fault {}: T must be a time ≥ 0 s, got {at}",
+                kind.name()
+            );
+            faults.push(Fault {
+                kind,
+                at,
+                robot: opts.fault_robot,
+                struck: None,
+                strikes: 0,
+            });
         }
 
         let setup = Setup::new(scenario)?;
         let params = scene(&setup).context("building the scenario's MuJoCo scene")?;
         let desc = params.robot;
-        let sim = TeamSim::new(&params).map_err(|e| anyhow::anyhow!("MuJoCo scene: {e}"))?;
+        let mut sim = TeamSim::new(&params).map_err(|e| anyhow::anyhow!("MuJoCo scene: {e}"))?;
+        let posture = match opts.start {
+            Start::Lying => [LYING_Q; 4],
+            Start::Standing => desc.home.q,
+        };
+        sim.set_leg_pose(&posture);
         let dt = sim.params().timestep;
         let every = |period: f64| ((period / dt).round() as u64).max(1);
-        let mut home = [0.0; NUM_JOINTS];
+        let mut hold = [0.0; NUM_JOINTS];
         let mut limits = [0.0; NUM_JOINTS];
         for leg in LEGS {
             for j in 0..3 {
-                home[leg.motor_index(j)] = desc.home.q[leg.index()][j];
+                hold[leg.motor_index(j)] = posture[leg.index()][j];
                 limits[leg.motor_index(j)] = desc.leg(leg).joints[j].torque_limit;
             }
         }
@@ -414,7 +566,7 @@ impl Bridge {
         let mut bridge = Bridge {
             sim,
             robots,
-            home,
+            hold,
             limits,
             cbf,
             obstacles: scenario.obstacles.iter().map(|o| o.xy).collect(),
@@ -446,6 +598,8 @@ impl Bridge {
             "start": scenario.start,
             "goal": scenario.goal.payload_xy,
             "released": opts.released,
+            "start": format!("{:?}", opts.start).to_lowercase(),
+            "faults": opts.faults.iter().map(|(k, at)| json!({"kind": k.name(), "at": at})).collect::<Vec<_>>(),
             "duration_s": duration,
             "timestep_s": dt,
             "publish_period_s": bridge.publish_every as f64 * dt,
@@ -625,7 +779,7 @@ impl Bridge {
         core::array::from_fn(|j| {
             let tau = match cmd {
                 Some(c) => motor_torque(&c.motor_cmd[j], s.q[j], s.dq[j]),
-                None => HOLD_KP * (self.home[j] - s.q[j]) - HOLD_KD * s.dq[j],
+                None => HOLD_KP * (self.hold[j] - s.q[j]) - HOLD_KD * s.dq[j],
             };
             tau.clamp(-self.limits[j], self.limits[j])
         })
@@ -726,27 +880,25 @@ impl Bridge {
             m.q = s.q[j] as f32;
             m.dq = s.dq[j] as f32;
             m.tau_est = r.applied[j] as f32;
+            m.temperature = MOTOR_TEMPERATURE_C;
         }
         st.foot_force = feet.map(|f| f[2].round().clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16);
         st.set_crc();
         let mut injected = Vec::new();
-        for f in self
-            .faults
-            .iter_mut()
-            .filter(|f| !f.done && f.robot == i && t >= f.at)
-        {
-            f.done = true;
-            match f.kind {
-                FaultKind::Nan => {
-                    st.motor_state[0].q = f32::NAN;
-                    st.set_crc();
-                    injected.push("nan");
-                }
-                FaultKind::CorruptCrc => {
-                    st.crc = !st.compute_crc();
-                    injected.push("corrupt_crc");
-                }
+        for f in self.faults.iter_mut().filter(|f| f.robot == i && t >= f.at) {
+            if f.struck.is_some() && f.kind.once() {
+                continue;
             }
+            let since = *f.struck.get_or_insert_with(|| {
+                injected.push(f.kind.name());
+                st.tick
+            });
+            f.kind.strike(&mut st, since, f.strikes);
+            f.strikes += 1;
+        }
+        st.set_crc();
+        if injected.contains(&StateFault::CorruptCrc.name()) {
+            st.crc = !st.compute_crc();
         }
         // The injection's time is taken before the write: a latency measured from it is not shortened.
         let sent_ns = monotonic_ns();
