@@ -159,15 +159,23 @@ def evaluate(model, data, feet, q, v, v_map):
     a_pin = np.empty(nv)
     a_pin[v_map] = a
     tau = pin.rnea(model, data, q, v, a_pin)[v_map]
-    if np.max(np.abs(m @ a + h - tau)) > 1e-9 * max(1.0, np.max(np.abs(tau))):
+    # A NaN passes a `>` test and Python's max(1.0, nan) is 1.0: refuse anything not finite first.
+    residual = m @ a + h - tau
+    if not (np.all(np.isfinite(residual)) and np.all(np.isfinite(tau))):
+        raise SystemExit("Pinocchio's crba and rnea are not finite")
+    if np.max(np.abs(residual)) > 1e-9 * max(1.0, np.max(np.abs(tau))):
         raise SystemExit("Pinocchio's crba and rnea disagree")
-    return {
+    quantities = {
         "feet": [p.tolist() for p in positions],
         "jacobians": [j.tolist() for j in jacobians],
         "drifts": [d.tolist() for d in drifts],
         "mass_matrix_upper": [m[r, c] for r in range(nv) for c in range(r, nv)],
         "bias": h.tolist(),
     }
+    for name, value in quantities.items():
+        if not np.all(np.isfinite(np.asarray(value, dtype=float))):
+            raise SystemExit(f"Pinocchio's {name} is not finite")
+    return quantities
 
 
 def floats(value):
@@ -222,9 +230,10 @@ def main():
     with open(out, "w") as f:
         f.write("{\n")
         for key, value in header.items():
-            f.write(f"{json.dumps(key)}: {json.dumps(value)},\n")
+            f.write(f"{json.dumps(key)}: {json.dumps(value, allow_nan=False)},\n")
         f.write('"cases": [\n')
-        f.write(",\n".join(json.dumps(c, separators=(",", ":")) for c in cases))
+        # allow_nan=False: a NaN or infinity is an error here, not a `NaN` token in the file.
+        f.write(",\n".join(json.dumps(c, separators=(",", ":"), allow_nan=False) for c in cases))
         f.write("\n]\n}\n")
     print(f"wrote {len(cases)} cases to {out}", file=sys.stderr)
 

@@ -11,6 +11,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use tandem_core::dynamics::{Model, NQ, NV};
+use tandem_core::math::max_or_nan;
 use tandem_core::robot::{RobotDescription, LEGS};
 
 /// Relative tolerance against Pinocchio.
@@ -234,8 +235,9 @@ impl Parser<'_> {
 // Comparison
 // ---------------------------------------------------------------------------------------------------------
 
+/// `‖x‖∞`, NaN if any entry is NaN (so a NaN residual fails the tolerance instead of scoring zero).
 fn inf_norm(x: impl IntoIterator<Item = f64>) -> f64 {
-    x.into_iter().fold(0.0, |m, v| m.max(v.abs()))
+    x.into_iter().fold(0.0, |m, v| max_or_nan(m, v.abs()))
 }
 
 /// The worst case of one quantity: absolute error `‖a − b‖∞` and the relative measure
@@ -251,7 +253,7 @@ impl Worst {
     fn record(&mut self, case: usize, a: &[f64], b: &[f64]) {
         assert_eq!(a.len(), b.len(), "case {case}: lengths differ");
         let absolute = inf_norm(a.iter().zip(b).map(|(x, y)| x - y));
-        let relative = absolute / inf_norm(b.iter().copied()).max(1.0);
+        let relative = absolute / max_or_nan(inf_norm(b.iter().copied()), 1.0);
         // NaN never compares greater: record it so that the check below fails.
         if relative.is_nan() || relative > self.relative {
             *self = Worst {
@@ -412,6 +414,24 @@ fn reference_script_reproduces_the_data() {
         checked_in.get("pinocchio").str()
     );
     report("rerun vs checked-in", &names, &worst, REPRODUCIBLE);
+}
+
+/// A NaN in our values or in the reference fails the comparison: its error is NaN, which no tolerance
+/// passes (the ∞-norm's `f64::max` fold used to drop it and score the case as exact).
+#[test]
+fn a_nan_value_fails_the_comparison() {
+    let cases = [
+        ([1.0, f64::NAN, 3.0], [1.0, 2.0, 3.0]),
+        ([1.0, 2.0, 3.0], [1.0, 2.0, f64::NAN]),
+    ];
+    for (ours, reference) in cases {
+        let mut w = Worst::default();
+        w.record(0, &[1.0, 2.0, 3.0], &[1.0, 2.0, 3.0]);
+        w.record(1, &ours, &reference);
+        assert!(w.absolute.is_nan() && w.relative.is_nan() && w.case == 1, "{w:?}");
+        let failed = std::panic::catch_unwind(move || report("NaN", &["x"], &[w], TOLERANCE)).is_err();
+        assert!(failed, "a NaN passed the tolerance");
+    }
 }
 
 /// The reader reads what the script writes, floats exactly.

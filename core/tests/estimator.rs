@@ -5,6 +5,7 @@
 use proptest::prelude::*;
 use tandem_core::control::estimator::{EstimatorError, EstimatorMeasurement, EstimatorParams, SrbEstimator};
 use tandem_core::dynamics::{Model, NQ};
+use tandem_core::math::max_or_nan;
 use tandem_core::math::rotation;
 use tandem_core::robot::{RobotDescription, LEGS};
 
@@ -256,7 +257,7 @@ fn errors(est: &[f64; 12], truth: &[f64; 12]) -> Errors {
     Errors {
         pos: norm(&d[0..3]),
         z: d[2].abs(),
-        theta: (3..6).map(|i| wrap(d[i]).abs()).fold(0.0, f64::max),
+        theta: (3..6).map(|i| wrap(d[i]).abs()).fold(0.0, max_or_nan),
         vel: norm(&d[6..9]),
         omega: norm(&d[9..12]),
     }

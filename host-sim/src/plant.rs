@@ -18,6 +18,7 @@ use std::fmt;
 
 use tandem_core::math::dual::{jacobian, Dual};
 use tandem_core::math::linalg;
+use tandem_core::math::max_or_nan;
 use tandem_core::math::rotation::{euler_rate_matrix, rotation};
 use tandem_core::math::scalar::Scalar;
 use tandem_core::math::vec3::{self, M3, V3};
@@ -343,7 +344,7 @@ fn mount_error(team: &TeamParams, x: &[f64; NX]) -> f64 {
     let phi = coupling::phi(team, x);
     (0..ROBOTS)
         .map(|i| vec3::dot(mount_rows(&phi, i), mount_rows(&phi, i)).sqrt())
-        .fold(0.0, f64::max)
+        .fold(0.0, max_or_nan)
 }
 
 fn mount_rows(phi: &[f64; NPHI], i: usize) -> V3<f64> {
@@ -352,7 +353,7 @@ fn mount_rows(phi: &[f64; NPHI], i: usize) -> V3<f64> {
 }
 
 fn max_abs(v: &[f64]) -> f64 {
-    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+    v.iter().fold(0.0, |m, x| max_or_nan(m, x.abs()))
 }
 
 /// Offset in the state of velocity coordinate `j` (`(ṗ, ω)` of body `j / 6`).
@@ -580,7 +581,7 @@ impl Plant {
             for (sum, l) in lambda_sum.iter_mut().zip(step.lambda) {
                 *sum += l;
             }
-            mount_error = mount_error.max(step.mount_error);
+            mount_error = max_or_nan(mount_error, step.mount_error);
         }
         self.clock = target;
         let n = substeps as f64;
@@ -686,7 +687,7 @@ mod tests {
     fn run(plant: &mut Plant, ticks: usize, stance: &Stance, grf: &Grfs) -> f64 {
         (0..ticks)
             .map(|_| plant.advance(TICK, stance, grf, &no_push).unwrap().mount_error)
-            .fold(0.0, f64::max)
+            .fold(0.0, max_or_nan)
     }
 
     /// Angular velocity of robot `i` relative to the payload.
@@ -735,7 +736,7 @@ mod tests {
                 let w = vec3::add(relative_omega(&before, i), relative_omega(plant.state(), i));
                 work += 0.5 * params.dt * vec3::dot(tau, w);
             }
-            worst = worst.max(r.mount_error);
+            worst = max_or_nan(worst, r.mount_error);
         }
         let end = plant.state();
         let (lin, ang) = momentum(&team, end);
@@ -787,10 +788,10 @@ mod tests {
         let phi = coupling::phi(&team, x);
         let axes = (0..ROBOTS)
             .map(|i| max_abs(&phi[NPHI_ROBOT * i + 3..NPHI_ROBOT * (i + 1)]))
-            .fold(0.0, f64::max);
+            .fold(0.0, max_or_nan);
         let tilt = (0..BODIES)
             .map(|b| max_abs(&part(x, b, 3).as_slice()[..2]))
-            .fold(0.0, f64::max);
+            .fold(0.0, max_or_nan);
         let dke = (kinetic_energy(&team, x) - ke0).abs() / ke0;
         eprintln!(
             "yaw: relative {:.12}, team {:.12}, tilt {tilt:.3e}, axes {axes:.3e}, dKE/KE {dke:.3e}, \
@@ -837,13 +838,16 @@ mod tests {
                 .advance(TICK, &stance([[true; LEGS]; ROBOTS]), &grf, &no_push)
                 .unwrap();
             let fz: f64 = r.grf_applied.iter().flatten().map(|f| f[2]).sum();
-            vertical = vertical.max((fz - weight).abs());
+            vertical = max_or_nan(vertical, (fz - weight).abs());
             for l in r.lambda {
-                lambda_err = lambda_err.max(max_abs(&core::array::from_fn::<f64, NLAMBDA, _>(|k| {
-                    l[k] - want_lambda[k]
-                })));
+                lambda_err = max_or_nan(
+                    lambda_err,
+                    max_abs(&core::array::from_fn::<f64, NLAMBDA, _>(|k| {
+                        l[k] - want_lambda[k]
+                    })),
+                );
             }
-            worst = worst.max(r.mount_error);
+            worst = max_or_nan(worst, r.mount_error);
         }
         let x = plant.state();
         let drift = max_abs(&core::array::from_fn::<f64, NX, _>(|k| x[k] - nominal()[k]));
@@ -921,7 +925,7 @@ mod tests {
                 1.0 - (-((j - 9) as f64) * params.dt / params.grf_lag_s).exp()
             };
             let want = V3::new(0.6 * 50.0 * rise, 0.0, 50.0 * rise);
-            worst = worst.max(norm(vec3::sub(got, want)));
+            worst = max_or_nan(worst, norm(vec3::sub(got, want)));
         }
         eprintln!("delay/lag: worst deviation {worst:.3e} N");
         assert!(worst < 1e-9);

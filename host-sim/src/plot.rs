@@ -1345,6 +1345,7 @@ mod tests {
                     mount_error: 1e-4,
                     trunk_z: None,
                     tau_max: None,
+                    tau_demand: None,
                     joint_margin: None,
                 }
             })

@@ -1,6 +1,7 @@
 //! The shipped scenarios in closed loop (SRB plant, NMPC at 60 Hz), and scenario files that must be refused
 //! or flagged. Full durations: the runs take a few seconds each in the optimized test profile.
 
+use tandem_core::math::max_or_nan;
 use tandem_mission::scenario::{Scenario, SolveMode};
 use tandem_sim::record::StepRecord;
 use tandem_sim::run::{run, ControllerKind, RunOutput, Summary};
@@ -132,15 +133,31 @@ fn layouts_force_the_team_off_the_straight_line() {
     }
 }
 
-/// Pushes on robot 2 may breach a margin briefly and shallowly, and the team still arrives.
+/// Whole ticks in a duration of the summary (which counts ticks of `ts`).
+fn ticks(duration_s: f64, ts: f64) -> u64 {
+    (duration_s / ts).round() as u64
+}
+
+/// Pushes on robot 2 may breach a margin briefly and shallowly, and the team still arrives. Measured (and
+/// README, Results: −0.0010 m, 0.12 / 0.12 s, 0.0027 m): min h −1.03 mm, h < 0 for 7 ticks (0.117 s) in
+/// one stretch, 2.75 mm from the goal at the end. The run is deterministic (exp3 has no sensor noise;
+/// `max_iter` caps the solves, no wall-clock budget) and converged solves wash out rounding: the portable
+/// dense products (the aarch64 and Cortex-M arithmetic) give the same figures as AVX2 + FMA to 1 µm and
+/// the same ticks. So the margins are small: half the breach's depth (min h above −1.5 mm), two ticks
+/// (at most 9 below zero), 1.25 mm of final distance (under 4 mm). A controller change that deepens the
+/// breach by half or keeps a body in a margin two ticks longer fails here (the bounds were −5 cm and
+/// 0.5 s, 50 and 4 times the figures).
 #[test]
 fn exp3_pushes_breach_briefly_and_the_team_still_arrives() {
     let out = simulate(&shipped("exp3"));
     let s = &out.summary;
+    let ts = out.header.ts;
     println!("{}", report(s));
     assert!(s.reached_goal, "{}", report(s));
-    assert!(s.min_h_m.unwrap() > -0.05, "{}", report(s));
-    assert!(s.longest_h_negative_s < 0.5, "{}", report(s));
+    assert!(s.final_distance_to_goal_m < 0.004, "{}", report(s));
+    assert!(s.min_h_m.unwrap() > -0.0015, "{}", report(s));
+    assert!(ticks(s.longest_h_negative_s, ts) <= 9, "{}", report(s));
+    assert!(ticks(s.time_h_negative_s, ts) <= 9, "{}", report(s));
     // The pushes do disturb: robot 2 gets closer to the margin than it does without them (exp2).
     let calm = simulate(&shipped("exp2")).summary;
     assert!(s.min_h_per_body.robot2.unwrap() < calm.min_h_per_body.robot2.unwrap());
@@ -163,8 +180,13 @@ fn real_time_iteration_is_safe_and_reaches_the_goal_without_pushes() {
     }
 }
 
-/// exp3's pushes with two real-time-iteration steps per tick meet the pushes' criterion of the converged
-/// solves (h above −5 cm, every breach shorter than 0.5 s) and arrive.
+/// exp3's pushes with two real-time-iteration steps per tick breach a margin a few millimetres deep for
+/// at most 0.35 s, within the pushes' criterion of 0.5 s (README: one step a tick stays in for 0.62 s),
+/// and arrive. Deterministic as exp3 is, but two steps a tick do not wash out rounding as converged
+/// solves do: the dense products' two paths part here, AVX2 + FMA min h −2.86 mm for 12 ticks (0.200 s),
+/// the portable path −3.73 mm for 15 ticks (0.250 s), each in one stretch; README (Performance, an
+/// earlier build) −5.3 mm for 0.30 s. The bounds are the README's figures plus the two paths' spread
+/// (0.9 mm, 3 ticks) rounded up: min h above −6.5 mm, at most 21 ticks (0.35 s) below zero.
 #[test]
 fn real_time_iteration_with_two_steps_rides_out_the_pushes() {
     let mut scenario = shipped("exp3");
@@ -172,10 +194,12 @@ fn real_time_iteration_with_two_steps_rides_out_the_pushes() {
     scenario.controller.rti_steps = 2;
     let out = simulate(&scenario);
     let s = &out.summary;
+    let ts = out.header.ts;
     println!("{}", report(s));
     assert!(s.reached_goal, "{}", report(s));
-    assert!(s.min_h_m.unwrap() > -0.05, "{}", report(s));
-    assert!(s.longest_h_negative_s < 0.5, "{}", report(s));
+    assert!(s.min_h_m.unwrap() > -0.0065, "{}", report(s));
+    assert!(ticks(s.longest_h_negative_s, ts) <= 21, "{}", report(s));
+    assert!(ticks(s.time_h_negative_s, ts) <= 21, "{}", report(s));
     assert!(out.steps[1..].iter().all(|st| st.iterations <= 2));
 }
 
@@ -315,7 +339,7 @@ fn the_payload_handed_to_the_nmpc_is_reconstructed_or_measured() {
             .steps
             .iter()
             .flat_map(|st| (0..12).map(move |c| (st.x_meas[2][c] - st.x[2][c]).abs()))
-            .fold(0.0, f64::max);
+            .fold(0.0, max_or_nan);
         if measure {
             assert_eq!(worst, 0.0);
         } else {

@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 
 use common::standstill;
 use tandem_core::dynamics::NV;
+use tandem_core::math::max_or_nan;
 use tandem_core::model::friction::FrictionParams;
 use tandem_core::nmpc::{Nmpc, Options, SolveInfo, Start, Status, WORKSPACE_BYTES};
 use tandem_core::robot::RobotDescription;
@@ -121,8 +122,8 @@ fn closed_loop_solves_allocate_nothing() {
     println!("  status -> count: {statuses:?}");
     println!(
         "  largest relaxation {:.3e} m, largest reported violation {:.3e}",
-        infos.iter().fold(0.0_f64, |m, i| m.max(i.max_relaxation)),
-        infos.iter().fold(0.0_f64, |m, i| m.max(i.max_violation))
+        infos.iter().fold(0.0, |m, i| max_or_nan(m, i.max_relaxation)),
+        infos.iter().fold(0.0, |m, i| max_or_nan(m, i.max_violation))
     );
     println!(
         "  payload at ({:.3}, {:.3}) after {:.2} s",

@@ -21,10 +21,11 @@ use common::{make_instances, max_abs_diff, solver, standstill, standstill_path, 
 use proptest::prelude::*;
 use proptest::test_runner::Config;
 use serde_json::{json, Value};
+use tandem_core::math::max_or_nan;
 use tandem_core::model::barrier::{psi2, BODIES};
 use tandem_core::model::eval::evaluate;
 use tandem_core::model::problem::{InvalidInput, Problem, Reason, Trajectory, HORIZON, MAX_OBSTACLES};
-use tandem_core::model::team::{state_offset, LEGS, NX, ROBOTS};
+use tandem_core::model::team::{grf_offset, state_offset, LEGS, NU, NX, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Options, Relaxation, SolveInfo, Start, Status};
 use tandem_mission::instance::{load_problem, parse_json, InstanceFile};
 
@@ -365,7 +366,7 @@ fn check_relaxed(name: &str, problem: &Problem, obstacle: usize, must: usize, bo
             s.relaxations.len()
         ));
     }
-    let largest = s.relaxations.iter().fold(0.0_f64, |m, r| m.max(r.amount));
+    let largest = s.relaxations.iter().fold(0.0, |m, r| max_or_nan(m, r.amount));
     if s.info.max_relaxation != largest {
         problems.push(format!(
             "max_relaxation {} but largest listed {largest}",
@@ -453,6 +454,50 @@ proptest! {
         prop_assert_eq!(s.info.status, Status::Converged, "{} iterations, relaxations {:?}", s.info.iterations, s.relaxations);
         prop_assert!(s.relaxations.is_empty(), "relaxed {:?}", s.relaxations);
         prop_assert!(v <= HARD_TOL, "violation {}", v);
+    }
+}
+
+/// A candidate with a NaN scores NaN, never a pass: in the family the entry enters and in the largest
+/// violation (`tandem-sim eval`'s `max_violation`). With `f64::max` folds a NaN residual scored as zero.
+#[test]
+fn a_nan_in_a_candidate_scores_nan_not_zero() {
+    let problem = standstill();
+    let still = Trajectory {
+        x: [problem.x0; HORIZON + 1],
+        u: [[0.0; NU]; HORIZON],
+    };
+    let base = evaluate(&problem, &still).violations;
+    assert!(base.max().is_finite(), "{base:?}");
+    // Which entry is NaN (stage, index into x or u), and the families it must make NaN.
+    let fz = grf_offset(1, 2) + 2;
+    for (name, in_x, stage, index, hit) in [
+        ("x_0", true, 0, 0, &["initial state"][..]),
+        ("x_3", true, 3, 1, &["dynamics", "barrier"][..]),
+        ("u_2 fz", false, 2, fz, &["dynamics", "friction"][..]),
+    ] {
+        let mut t = still.clone();
+        if in_x {
+            t.x[stage][index] = f64::NAN;
+        } else {
+            t.u[stage][index] = f64::NAN;
+        }
+        let v = evaluate(&problem, &t).violations;
+        for (family, value) in [
+            ("dynamics", v.dynamics),
+            ("coupling", v.coupling),
+            ("friction", v.friction),
+            ("barrier", v.barrier),
+            ("initial state", v.initial_state),
+        ] {
+            if hit.contains(&family) {
+                assert!(value.is_nan(), "NaN in {name}: {family} scored {value}");
+            }
+        }
+        assert!(
+            v.max().is_nan(),
+            "NaN in {name}: largest violation {} ({v:?})",
+            v.max()
+        );
     }
 }
 

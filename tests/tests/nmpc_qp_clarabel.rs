@@ -57,6 +57,7 @@ use std::time::Instant;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use common::{make_instances, standstill_path};
+use tandem_core::math::max_or_nan;
 use tandem_core::model::eval::evaluate_cost;
 use tandem_core::model::problem::{Problem, Trajectory, HORIZON};
 use tandem_core::model::team::{grf_offset, LEGS, NU, NX, ROBOTS};
@@ -370,8 +371,8 @@ impl Qp {
                 s[self.a.rowval[idx]] -= self.a.nzval[idx] * w[c];
             }
         }
-        let eq = s[..self.n_eq].iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-        let ineq = s[self.n_eq..].iter().fold(0.0_f64, |m, v| m.max(-v));
+        let eq = s[..self.n_eq].iter().fold(0.0, |m, v| max_or_nan(m, v.abs()));
+        let ineq = s[self.n_eq..].iter().fold(0.0, |m, v| max_or_nan(m, -v));
         (eq, ineq)
     }
 }

@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::math::dual::{jacobian, Dual};
+use crate::math::max_or_nan;
 use crate::math::vec3;
 use crate::robot::{RobotDescription, LEGS};
 use proptest::prelude::*;
@@ -60,7 +61,7 @@ fn displaced<S: Scalar>(q: &[f64; NQ], r: &vec3::M3<f64>, d: &[S; NV]) -> [S; NQ
 }
 
 fn inf_norm(x: impl IntoIterator<Item = f64>) -> f64 {
-    x.into_iter().fold(0.0, |m, v| m.max(v.abs()))
+    x.into_iter().fold(0.0, |m, v| max_or_nan(m, v.abs()))
 }
 
 /// `‖a − b‖∞ ≤ tol · max(1, ‖b‖∞)`.

@@ -1,6 +1,7 @@
 //! Scoring a candidate solution of a [`Problem`]: its cost, broken down, and the largest violation of each
 //! constraint family. Any solver's output can be judged by the same numbers.
 
+use crate::math::max_or_nan;
 use crate::math::vec3::V3;
 use crate::model::barrier::{psi2, BODIES};
 use crate::model::cost::CostBreakdown;
@@ -24,6 +25,7 @@ pub struct Violations {
 }
 
 impl Violations {
+    /// The largest of the five, NaN if any is (a NaN residual is no pass).
     pub fn max(&self) -> f64 {
         [
             self.dynamics,
@@ -33,7 +35,7 @@ impl Violations {
             self.initial_state,
         ]
         .iter()
-        .fold(0.0, |m, v| m.max(*v))
+        .fold(0.0, |m, v| max_or_nan(m, *v))
     }
 }
 
@@ -45,7 +47,9 @@ pub struct Evaluation {
 }
 
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+    a.iter()
+        .zip(b)
+        .fold(0.0, |m, (x, y)| max_or_nan(m, (x - y).abs()))
 }
 
 /// The cost of `traj`, broken down.
@@ -72,20 +76,20 @@ pub fn evaluate(problem: &Problem, traj: &Trajectory) -> Evaluation {
     for k in 0..HORIZON {
         let (x, u, stance) = (&traj.x[k], &traj.u[k], &problem.stages[k]);
         let next = team::discrete(&m.team, stance, x, u);
-        v.dynamics = v.dynamics.max(max_abs_diff(&next, &traj.x[k + 1]));
+        v.dynamics = max_or_nan(v.dynamics, max_abs_diff(&next, &traj.x[k + 1]));
         let c = coupling::residual(&m.team, &m.baumgarte, stance, x, u);
-        v.coupling = c.iter().fold(v.coupling, |a, r| a.max(r.abs()));
+        v.coupling = c.iter().fold(v.coupling, |a, r| max_or_nan(a, r.abs()));
         for i in 0..ROBOTS {
             for leg in 0..LEGS {
                 let o = grf_offset(i, leg);
                 let f = V3::new(u[o], u[o + 1], u[o + 2]);
-                v.friction = v.friction.max(m.friction.violation(f, stance.contact[i][leg]));
+                v.friction = max_or_nan(v.friction, m.friction.violation(f, stance.contact[i][leg]));
             }
         }
         for body in 0..BODIES {
             for obstacle in problem.obstacles.iter() {
                 let p2 = psi2(&m.cbf, m.team.ts, x, &traj.x[k + 1], body, *obstacle);
-                v.barrier = v.barrier.max(-p2);
+                v.barrier = max_or_nan(v.barrier, -p2);
             }
         }
     }
@@ -114,5 +118,31 @@ mod tests {
     fn counts_match_the_paper() {
         assert_eq!(decision_variables(), 596);
         assert_eq!(constraints(6), 804);
+    }
+
+    /// A NaN in any family makes the largest violation NaN: it fails every `≤` tolerance instead of
+    /// scoring as the other families' value.
+    #[test]
+    fn a_nan_violation_is_the_largest() {
+        let finite = Violations {
+            dynamics: 1e-9,
+            coupling: 2e-9,
+            friction: 0.0,
+            barrier: 3e-9,
+            initial_state: 0.0,
+        };
+        assert_eq!(finite.max(), 3e-9);
+        for family in 0..5 {
+            let mut v = finite;
+            *[
+                &mut v.dynamics,
+                &mut v.coupling,
+                &mut v.friction,
+                &mut v.barrier,
+                &mut v.initial_state,
+            ][family] = f64::NAN;
+            assert!(v.max().is_nan(), "family {family}: {}", v.max());
+        }
+        assert!(max_abs_diff(&[0.0, 1.0, 2.0], &[0.0, f64::NAN, 2.5]).is_nan());
     }
 }

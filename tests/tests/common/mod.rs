@@ -10,6 +10,7 @@ use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+use tandem_core::math::max_or_nan;
 use tandem_core::model::problem::Problem;
 use tandem_core::nmpc::{Nmpc, Options};
 use tandem_mission::instance::load_problem;
@@ -83,13 +84,13 @@ pub fn make_instances(dir: &Path, seed: u64, count: usize) -> Vec<PathBuf> {
     paths
 }
 
-/// Largest absolute entry-wise difference of two equally shaped tables.
+/// Largest absolute entry-wise difference of two equally shaped tables (NaN if any difference is).
 pub fn max_abs_diff<const M: usize>(a: &[[f64; M]], b: &[[f64; M]]) -> f64 {
     assert_eq!(a.len(), b.len());
     a.iter()
         .flatten()
         .zip(b.iter().flatten())
-        .fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+        .fold(0.0, |m, (x, y)| max_or_nan(m, (x - y).abs()))
 }
 
 /// The `tandem-sim` executable, built once per test binary with cargo (integration tests of another
