@@ -77,9 +77,15 @@ pub struct StepRecord {
     /// Full-order plants: trunk (base) height of each robot at the end of the tick (m).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trunk_z: Option<[f64; ROBOTS]>,
-    /// Full-order plants: the largest |torque| of each joint over the tick, per robot (N m).
+    /// Full-order plants: the largest |torque| applied to each joint over the tick, per robot (N m; clipped
+    /// to the limits).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tau_max: Option<[[f64; 12]; ROBOTS]>,
+    /// Full-order plants: the largest |torque| the controller demanded of each joint over the tick's WBC
+    /// steps, at the states they measured and before any clip, per robot (N m;
+    /// [`crate::run::FullOrder::tau_demand`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tau_demand: Option<[[f64; 12]; ROBOTS]>,
     /// Full-order plants: the smallest margin of any joint to its range over the tick, per robot (rad; the
     /// Go2 runtime faults below its `joint_margin_rad`).
     #[serde(default, skip_serializing_if = "Option::is_none")]

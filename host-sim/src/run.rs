@@ -17,6 +17,7 @@ use std::time::Instant;
 use tandem_core::control::follow::{hold_grfs, stage_grfs};
 use tandem_core::control::planner::Planner;
 use tandem_core::control::reconstruct::payload_state;
+use tandem_core::math::max_or_nan;
 use tandem_core::math::vec3::V3;
 use tandem_core::model::barrier::h_body;
 use tandem_core::model::problem::{Problem, Trajectory};
@@ -229,8 +230,14 @@ pub trait TeamPlant {
 pub struct FullOrder {
     /// Trunk (base) height at the tick's end, per robot (m).
     pub trunk_z: [f64; ROBOTS],
-    /// The largest |torque| of each joint, per robot (N m).
+    /// The largest |torque| applied to each joint, per robot (N m; within the limits: the motors clip).
     pub tau_max: [[f64; 12]; ROBOTS],
+    /// The largest |torque| the controller demanded of each joint before any clip, per robot (N m): for
+    /// the MuJoCo plant, at every WBC step, the motor law at the state that step measured with the WBC's
+    /// QP torque as the feed-forward (its `τ_ff` before the WBC's safety clip) — the torque the WBC bounds.
+    /// Above a limit where the controller asks for more than the motor gives. (Between WBC steps the
+    /// drivers' PD works on fresher states; what it applies there, clipped, is `tau_max`.)
+    pub tau_demand: [[f64; 12]; ROBOTS],
     /// The smallest margin of any joint to its range's nearer end, per robot (rad,
     /// [`tandem_core::robot::JointSpec::margin`]): the quantity the Go2 runtime faults on.
     pub joint_margin: [f64; ROBOTS],
@@ -397,6 +404,7 @@ pub fn run_on(
             mount_error: report.mount_error,
             trunk_z: full_order.map(|f| f.trunk_z),
             tau_max: full_order.map(|f| f.tau_max),
+            tau_demand: full_order.map(|f| f.tau_demand),
             joint_margin: full_order.map(|f| f.joint_margin),
         });
         on_tick(tick + 1, ticks);
@@ -600,7 +608,7 @@ fn summarize(
         time_h_negative_s: negative_ticks as f64 * TS,
         longest_h_negative_s: longest as f64 * TS,
         start_inside_margin,
-        max_mount_error_m: steps.iter().map(|s| s.mount_error).fold(0.0, f64::max),
+        max_mount_error_m: steps.iter().map(|s| s.mount_error).fold(0.0, max_or_nan),
         velocity_rmse_mps: (vel_sq / (BODIES as f64 * n)).sqrt(),
         solve_ms: stats(&mut times),
         iterations: Iterations {

@@ -1,14 +1,26 @@
 //! The whole stack on the full-order plant: two Go2s and the payload in MuJoCo at 1 kHz, a whole-body
 //! controller per robot at 500 Hz, the NMPC at 60 Hz (`tandem-sim run --plant mujoco`). Every check reads
 //! MuJoCo's own body states: `h` from the robots' and the payload's positions, trunk heights from the
-//! trunk bodies, torques as applied to MuJoCo's motors.
+//! trunk bodies; torques as the WBC demanded them of MuJoCo's motors (the motor law at the state each
+//! WBC step measured), before the motors' clip.
 #![cfg(feature = "mujoco")]
 
 use tandem_core::control::safety::SafetyLimits;
+use tandem_core::math::max_or_nan;
 use tandem_core::robot::{RobotDescription, LEGS};
+use tandem_core::wbc::dense_qp::QpOptions;
+use tandem_core::wbc::TEAM_FZ_MAX;
 use tandem_mission::scenario::Scenario;
 use tandem_sim::mujoco::plant::{run_mujoco, LoopOptions};
 use tandem_sim::run::RunOutput;
+
+/// What the WBC's QP may leave of a violated torque row (N m): it stops as `Solved` at a primal residual
+/// of `tol · (1 + its largest |datum|)`, `tol` being the WBC's (the default, 1e-8) and the largest datum
+/// the normal-force bound [`TEAM_FZ_MAX`] (400 N; the torque rows' bounds are tens of N m, the base rows'
+/// weights about 200 N): 4e-6 N m, 2e-7 of the smallest limit.
+fn qp_slack() -> f64 {
+    QpOptions::default().tol * (1.0 + TEAM_FZ_MAX)
+}
 
 fn shipped(name: &str) -> Scenario {
     Scenario::read(&tandem_testkit::shipped_scenario(name)).unwrap()
@@ -18,8 +30,13 @@ fn simulate(s: &Scenario) -> RunOutput {
     run_mujoco(s, LoopOptions::default(), &mut |_, _| {}).unwrap()
 }
 
-/// Both robots up all the way (trunk above `min_trunk`), no joint torque beyond its limit, and no joint
-/// as near the end of its range as the Go2 runtime's `joint_margin_rad`, where it would fault.
+/// Both robots up all the way (trunk above `min_trunk`), no joint torque demanded beyond its limit, and
+/// no joint as near the end of its range as the Go2 runtime's `joint_margin_rad`, where it would fault.
+/// The demand is the motor law at the state each WBC step measured, with the WBC's QP torque as the
+/// feed-forward: what the controller asked of the motor, which its QP bounds (the applied torques are
+/// clipped, within the limits by construction; between WBC steps the drivers' PD acts on fresher states
+/// and the clip there is the driver's). It may pass a limit by what the WBC's QP leaves of a violated row,
+/// [`qp_slack`].
 fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
     let desc = RobotDescription::go2();
     let limits: Vec<f64> = LEGS
@@ -31,19 +48,20 @@ fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
         .iter()
         .flat_map(|s| s.trunk_z.unwrap())
         .fold(f64::INFINITY, f64::min);
-    let mut worst: f64 = 0.0;
+    // The largest demand against its limit (NaN wins), where it was, and the ticks with any beyond.
+    let (mut worst, mut at, mut over) = (0.0_f64, (0.0, 0, 0), 0);
     for s in &out.steps {
-        for robot in s.tau_max.unwrap() {
+        let mut beyond = false;
+        for (i, robot) in s.tau_demand.unwrap().iter().enumerate() {
             for (j, tau) in robot.iter().enumerate() {
-                assert!(
-                    *tau <= limits[j] + 1e-9,
-                    "t = {}: joint {j} at {tau} N m > {}",
-                    s.t,
-                    limits[j]
-                );
-                worst = worst.max(tau / limits[j]);
+                let ratio = tau / limits[j];
+                beyond |= ratio.is_nan() || *tau > limits[j] + qp_slack();
+                if !worst.is_nan() && (ratio.is_nan() || ratio > worst) {
+                    (worst, at) = (ratio, (s.t, i + 1, j));
+                }
             }
         }
+        over += usize::from(beyond);
     }
     let (t, margin) = out
         .steps
@@ -56,12 +74,28 @@ fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
                 w
             }
         });
-    println!(
-        "{}: lowest trunk {lowest:.3} m, largest torque {:.0} % of its limit, smallest joint margin \
-         {margin:.3} rad at {t:.2} s, aborted {:?}",
-        out.summary.scenario,
+    // Where it is, and how far beyond (or short of) its limit, N m.
+    let excess = (worst - 1.0) * limits[at.2];
+    let by = if excess > 0.0 {
+        format!("{excess:.1e} N m beyond")
+    } else {
+        format!("{:.2} N m short", -excess)
+    };
+    let worst = format!(
+        "{:.4} % of its limit ({by}; robot {} joint {} at t = {:.3} s)",
         100.0 * worst,
-        out.summary.aborted
+        at.1,
+        at.2,
+        at.0
+    );
+    println!(
+        "{}: lowest trunk {lowest:.3} m, largest torque demanded {worst}, smallest joint margin \
+         {margin:.3} rad at {t:.2} s, aborted {:?}",
+        out.summary.scenario, out.summary.aborted
+    );
+    assert!(
+        over == 0,
+        "{over} ticks demand a torque beyond its limit, at most {worst}"
     );
     assert!(out.summary.aborted.is_none(), "{:?}", out.summary.aborted);
     assert!(lowest > min_trunk, "a trunk went down to {lowest} m");
@@ -207,7 +241,7 @@ fn exp2_in_mujoco_on_the_runtimes_estimate() {
         .steps
         .iter()
         .flat_map(|s| (0..2).map(move |b| (s.x_meas[b][0] - s.x[b][0]).hypot(s.x_meas[b][1] - s.x[b][1])))
-        .fold(0.0, f64::max);
+        .fold(0.0, max_or_nan);
     let min_h = sum.min_h_m.unwrap();
     println!("exp2 on the estimate: min h {min_h:.3} m, the estimate up to {off:.3} m off");
     assert!(min_h >= -off, "min h {min_h} m, the estimate at most {off} m off");

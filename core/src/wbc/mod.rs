@@ -9,7 +9,8 @@
 //!             Jᵢ a + J̇ᵢ v = −k_slip Jᵢ v              stance foot i held (3 each)
 //!             fᵢ = 0                                  swing foot i (3 each)
 //! inequality  friction pyramid and fz ≤ fz_max         stance feet (the pyramid implies fz ≥ 0)
-//!             |τ| ≤ τ_max, τ = (M a + h − Σ Jᵢᵀ fᵢ)_joints
+//!             |τⱼ + kp vⱼ dt + (½ kp dt² + kd dt) aⱼ| ≤ τ_max    joint j's motor at the measured state,
+//!             τ = (M a + h − Σ Jᵢᵀ fᵢ)_joints                    (vⱼ, aⱼ: joint j's rate, acceleration)
 //! cost        CoM and orientation accelerations toward the plan (PD + feed-forward), swing feet toward
 //!             their trajectories, GRFs toward the NMPC's, small regularization of a and τ
 //! ```
@@ -24,7 +25,7 @@ use crate::dynamics::{DynamicsError, Kinematics, Model, NQ, NV};
 use crate::math::rotation::rotation;
 use crate::math::vec3::{self, M3, V3};
 use crate::model::friction::FrictionParams;
-use crate::robot::{RobotDescription, LEGS, NUM_JOINTS};
+use crate::robot::{RobotDescription, JOINTS_PER_LEG, LEGS, NUM_JOINTS};
 
 /// QP variables: accelerations and four GRFs.
 pub const NX_WBC: usize = NV + 12;
@@ -107,6 +108,18 @@ impl Default for WbcGains {
     }
 }
 
+impl WbcGains {
+    /// The joint PD gains `(kp, kd)` sent with a stance or a swing leg's commands when the QP solved (a
+    /// failed QP's damping command has its own).
+    fn joint(&self, stance: bool) -> (f64, f64) {
+        if stance {
+            (self.kp_stance, self.kd_stance)
+        } else {
+            (self.kp_swing_joint, self.kd_swing_joint)
+        }
+    }
+}
+
 /// One motor's command in the Go2's low-level form: `τ = τ_ff + kp (q_des − q) + kd (q̇_des − q̇)`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JointCommand {
@@ -149,7 +162,9 @@ pub struct Wbc {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WbcInfo {
     pub qp: QpInfo,
-    /// Joint torques of the solution (before PD terms), by motor index.
+    /// Joint torques of the solution (`τ_QP`, before PD terms), by motor index: the commands' `τ_ff`
+    /// before its clip to the limits. The QP bounds the motor's torque at the measured state, `τ_QP` plus
+    /// the commands' PD terms ([`Wbc::step`]); `τ_QP` alone may pass a limit by the PD part.
     pub tau: [f64; NUM_JOINTS],
     /// GRFs of the solution.
     pub grf: [V3<f64>; 4],
@@ -267,8 +282,11 @@ impl Wbc {
     }
 
     /// One control step from the measured configuration `q` and velocity `v` (dynamics-module layout).
-    /// Whatever the QP's status, the commands are finite and within the torque limits; a failed QP
-    /// yields the gravity-free damping command (`τ_ff = 0`, `kp = 0`).
+    /// Whatever the QP's status, the commands are finite and `τ_ff` is within the torque limits. From a
+    /// solved (or iteration-capped) QP, the torque the motor law produces at the measured state,
+    /// `τ_ff + kp (q_des − q) + kd (q̇_des − q̇)`, is within the limits too, to the QP's primal residual:
+    /// the QP's torque rows carry the commands' PD terms (module docs). A failed QP yields the
+    /// gravity-free damping command (`τ_ff = 0`, `kp = 0`), whose torque at the measured state is zero.
     pub fn step(
         &mut self,
         q: &[f64; NQ],
@@ -319,12 +337,15 @@ impl Wbc {
                 let acc = if ok { x[6 + j] } else { 0.0 };
                 let (kp, kd) = if !ok {
                     (0.0, self.gains.kd_stance.max(self.gains.kd_swing_joint))
-                } else if stance {
-                    (self.gains.kp_stance, self.gains.kd_stance)
                 } else {
-                    (self.gains.kp_swing_joint, self.gains.kd_swing_joint)
+                    self.gains.joint(stance)
                 };
                 cmd[j] = JointCommand {
+                    // `τ_QP` itself, so that the motor law at this state reproduces the total the QP
+                    // bounded. The clip is a safety net on the feed-forward alone: it binds only where
+                    // the PD part opposes a `τ_QP` beyond the limit, and then moves the total toward zero
+                    // (staying within the limit while the PD part is below twice it — under 1 N m at
+                    // these gains in the tests, against limits of 23.7–45.4 N m).
                     tau_ff: tau[j].clamp(-self.tau_max[j], self.tau_max[j]),
                     q_des: qj + vj * self.dt + 0.5 * acc * self.dt * self.dt,
                     qd_des: vj + acc * self.dt,
@@ -336,7 +357,7 @@ impl Wbc {
         Ok((cmd, WbcInfo { qp: info, tau, grf }))
     }
 
-    /// Fills the QP.
+    /// Fills the QP; `torque_rows` are the joint torques `τ_QP`.
     #[allow(clippy::too_many_arguments)]
     fn build(
         &mut self,
@@ -443,7 +464,8 @@ impl Wbc {
             add_task(qp, g.w_tau, row, *c);
         }
 
-        // Inequalities: friction pyramid and normal-force bounds at stance feet; torque limits.
+        // Inequalities: friction pyramid and normal-force bounds at stance feet; torque limits on the
+        // motors' torques.
         let mut n = 0;
         let mu = self.friction.mu;
         for l in 0..4 {
@@ -462,9 +484,12 @@ impl Wbc {
             qp.d[n] = self.friction.fz_max;
             n += 1;
         }
-        for (j, (row, c)) in torque_rows.iter().enumerate() {
-            // τ = row·x + c ≤ τ_max and −τ ≤ τ_max.
-            qp.c[n] = *row;
+        for (j, torque) in torque_rows.iter().enumerate() {
+            // The motor's torque at this state, PD terms included (the gains follow from the contact
+            // flags alone): τ_motor = row·x + c ≤ τ_max and −τ_motor ≤ τ_max.
+            let (kp, kd) = g.joint(t.contact[j / JOINTS_PER_LEG]);
+            let (row, c) = motor_row(torque, j, v[6 + j], kp, kd, self.dt);
+            qp.c[n] = row;
             qp.d[n] = self.tau_max[j] - c;
             qp.c[n + 1] = row.map(|e| -e);
             qp.d[n + 1] = self.tau_max[j] + c;
@@ -501,6 +526,30 @@ fn torque_row_affine(
         }
     }
     (row, h[r])
+}
+
+/// The torque motor `j` produces at the measured state, affine in the QP's variables, from the joint
+/// torque's row `τ_QP = row·x + c`, the joint's measured rate `v_j` and the command's gains `kp`, `kd`.
+///
+/// Bounding `τ_QP` alone would not bound what the motor applies: the command is `τ_ff = τ_QP`,
+/// `q_des = q + v_j dt + ½ a_j dt²`, `q̇_des = v_j + a_j dt` (`a_j = x[6 + j]`, the QP's joint
+/// acceleration), and the motor law `τ_ff + kp (q_des − q) + kd (q̇_des − q̇)` at the very state the WBC
+/// measured gives `τ_QP + kp v_j dt + (½ kp dt² + kd dt) a_j` — `τ_QP` plus PD terms a bound on `τ_QP`
+/// alone does not see (with that bound, exp2 in MuJoCo had robot 2's FR thigh demand 23.75 N m of its
+/// 23.7 N m at a WBC step). Those terms are affine in `x` with gains known before the solve, so the limit
+/// goes on the total: `row + (½ kp dt² + kd dt) e_{6+j}`, `c + kp v_j dt`. Between WBC steps the driver's
+/// PD works on fresher measurements; what it applies there is the driver's to clip.
+fn motor_row(
+    (row, c): &([f64; NX_WBC], f64),
+    j: usize,
+    v_j: f64,
+    kp: f64,
+    kd: f64,
+    dt: f64,
+) -> ([f64; NX_WBC], f64) {
+    let mut row = *row;
+    row[6 + j] += 0.5 * kp * dt * dt + kd * dt;
+    (row, c + kp * v_j * dt)
 }
 
 /// Adds `½ w (row·x + c)²` to the cost, `row` covering the first `row.len()` variables (the accelerations
@@ -610,24 +659,73 @@ mod tests {
         }
     }
 
+    /// The torque the Go2's motor law produces from command `c` at joint angle `q` and rate `v`.
+    fn motor_torque(c: &JointCommand, q: f64, v: f64) -> f64 {
+        c.tau_ff + c.kp * (c.q_des - q) + c.kd * (c.qd_des - v)
+    }
+
     /// A CoM target far above asks for more than the motors give (with fz_max lifted so that the torques
-    /// bind first): the torques stop at their limits and the forces stay inside the friction pyramid.
+    /// bind first), standing still and with the joints moving at ±3 rad/s and a foot swinging toward a
+    /// target 0.3 m off: the torques stop at their limits and the forces stay inside the friction
+    /// pyramid. The limits hold for what the motors apply — the motor law at the measured state, `τ_ff`
+    /// plus the PD terms (`kd a dt` on stance joints, also `kp (v dt + ½ a dt²)` on swing ones) — where the
+    /// QP's torque alone stays inside by the PD part (here 0.46–0.82 N m at the joints at their limits).
+    /// Tolerance: the solver's own largest violation of its inequality rows at the returned point
+    /// (`primal_residual`; `Solved` means it is within `tol · (1 + largest |datum|)`, 1e-8 · (1 + 2000)
+    /// with the lifted fz_max the largest datum), plus 1e-9 N m for evaluating the motor law from the
+    /// command's numbers instead of the QP's row (rounding of terms of tens of N m).
     #[test]
     fn respects_torque_limits_and_friction() {
         let (desc, q, mut wbc) = standing();
         wbc.friction.fz_max = 2000.0;
-        let mut t = hold(&wbc, &q, desc.total_mass() * 9.81);
-        t.com[2] += 0.5;
-        let (_, info) = wbc.step(&q, &[0.0; NV], &t).unwrap();
-        assert!(matches!(info.qp.status, QpStatus::Solved), "{info:?}");
-        let limit_hit = (0..NUM_JOINTS).any(|j| (info.tau[j].abs() - wbc.tau_max[j]).abs() < 1e-4);
-        assert!(limit_hit, "no torque at its limit: {:?}", info.tau);
-        for j in 0..NUM_JOINTS {
-            assert!(info.tau[j].abs() <= wbc.tau_max[j] + 1e-6);
-        }
-        for f in info.grf {
-            assert!(f[2] >= -1e-9 && f[2] <= wbc.friction.fz_max + 1e-6);
-            assert!(f[0].abs() <= 0.6 * f[2] + 1e-6 && f[1].abs() <= 0.6 * f[2] + 1e-6);
+        for moving in [false, true] {
+            let mut t = hold(&wbc, &q, desc.total_mass() * 9.81);
+            t.com[2] += 0.5;
+            let mut v = [0.0; NV];
+            if moving {
+                for j in 0..NUM_JOINTS {
+                    v[6 + j] = if j % 2 == 0 { 3.0 } else { -3.0 };
+                }
+                t.contact[3] = false;
+                t.foot[3][0] += 0.3;
+            }
+            let (cmd, info) = wbc.step(&q, &v, &t).unwrap();
+            assert!(matches!(info.qp.status, QpStatus::Solved), "{info:?}");
+            assert!(info.qp.primal_residual <= 1e-8 * 2001.0, "{info:?}");
+            let slack = info.qp.primal_residual + 1e-9;
+            let mut at_limit = 0;
+            for j in 0..NUM_JOINTS {
+                let limit = wbc.tau_max[j];
+                let tau = motor_torque(&cmd[j], q[7 + j], v[6 + j]);
+                assert!(
+                    tau.abs() <= limit + slack,
+                    "moving {moving}, joint {j}: {tau} N m"
+                );
+                // The feed-forward is the QP's torque (no clip needed here), within the limit itself.
+                assert_eq!(cmd[j].tau_ff, info.tau[j], "joint {j}");
+                assert!(info.tau[j].abs() <= limit);
+                if tau.abs() > limit - 1e-5 {
+                    // At its limit through the PD terms: bounding τ_QP alone would have let this pass.
+                    assert!(
+                        (tau - info.tau[j]).abs() > 0.3 && info.tau[j].abs() < limit - 0.3,
+                        "moving {moving}, joint {j}: τ_QP {} N m, at the motor {tau} N m",
+                        info.tau[j]
+                    );
+                    at_limit += 1;
+                }
+            }
+            assert!(
+                at_limit >= 4,
+                "moving {moving}: {at_limit} motors at their limits: {cmd:?}"
+            );
+            for (l, f) in info.grf.iter().enumerate() {
+                if t.contact[l] {
+                    assert!(f[2] >= -1e-9 && f[2] <= wbc.friction.fz_max + 1e-6);
+                    assert!(f[0].abs() <= 0.6 * f[2] + 1e-6 && f[1].abs() <= 0.6 * f[2] + 1e-6);
+                } else {
+                    assert!(f.iter().all(|x| x.abs() < 1e-9), "{f:?}");
+                }
+            }
         }
     }
 

@@ -1,6 +1,8 @@
 //! The full-order plant of the closed loop: MuJoCo at 1 kHz, one whole-body controller per robot at 500 Hz
 //! turning each NMPC tick's plan into Go2 motor commands (`τ = τ_ff + kp (q_des − q) + kd (q̇_des − q̇)`,
-//! evaluated at every MuJoCo step as the motor drivers do, clipped to the torque limits).
+//! evaluated at every MuJoCo step as the motor drivers do, clipped to the torque limits). What the
+//! controller demanded — the motor law at the state each WBC step measured, before any clip — is recorded
+//! next to what was applied ([`FullOrder::tau_demand`]).
 //!
 //! Per WBC step the targets come from the robot's share of the tick's plan through
 //! [`tandem_core::control::follow`], as in the Linux runtime.
@@ -13,6 +15,7 @@ use crate::run::{run_on, ControllerKind, FullOrder, RunOutput, TeamPlant, TickCo
 use anyhow::Result;
 use tandem_core::control::follow::{PlanFollower, RobotPlan};
 use tandem_core::dynamics::{NQ, NV};
+use tandem_core::math::max_or_nan;
 use tandem_core::math::vec3::{self, V3};
 use tandem_core::model::friction::FrictionParams;
 use tandem_core::model::team::{NX, PAYLOAD, ROBOTS};
@@ -33,6 +36,7 @@ pub struct MujocoPlant {
     next_wbc: f64,
     trunk_z: [f64; ROBOTS],
     tau_max: [[f64; NUM_JOINTS]; ROBOTS],
+    tau_demand: [[f64; NUM_JOINTS]; ROBOTS],
     joint_margin: [f64; ROBOTS],
     observer: Option<StepObserver>,
     /// How long after its tick's measurement a plan takes effect (s), and the plans followed until then.
@@ -69,6 +73,7 @@ impl MujocoPlant {
             next_wbc: 0.0,
             trunk_z: [0.0; ROBOTS],
             tau_max: [[0.0; NUM_JOINTS]; ROBOTS],
+            tau_demand: [[0.0; NUM_JOINTS]; ROBOTS],
             joint_margin: [f64::INFINITY; ROBOTS],
             observer: None,
             plan_delay: 0.0,
@@ -120,7 +125,8 @@ impl MujocoPlant {
         (q, v)
     }
 
-    /// One WBC step of every robot toward its share of the tick's plan.
+    /// One WBC step of every robot toward its share of the tick's plan; records the torque each command
+    /// demands ([`FullOrder::tau_demand`]).
     fn control(&mut self, plans: &[RobotPlan; ROBOTS]) -> Result<()> {
         let t = self.sim.time();
         if let Some(e) = self.estimation.as_mut() {
@@ -132,9 +138,16 @@ impl MujocoPlant {
                 None => (self.configuration(i), self.sim.foot_positions(i)),
             };
             let targets = self.follower[i].targets(&plans[i], t, &feet);
-            let (cmd, _) = self.wbc[i]
+            let (cmd, info) = self.wbc[i]
                 .step(&q, &v, &targets)
                 .map_err(|e| anyhow::anyhow!("WBC of robot {}: {e:?}", i + 1))?;
+            // The motor law at the state the WBC measured, with its QP torque as the feed-forward (the
+            // command's `τ_ff` before the WBC's safety clip): the torque the WBC bounds.
+            for (j, c) in cmd.iter().enumerate() {
+                let (qj, vj) = (q[7 + j], v[6 + j]);
+                let tau = info.tau[j] + c.kp * (c.q_des - qj) + c.kd * (c.qd_des - vj);
+                self.tau_demand[i][j] = max_or_nan(self.tau_demand[i][j], tau.abs());
+            }
             self.commands[i] = cmd;
         }
         Ok(())
@@ -172,6 +185,7 @@ impl TeamPlant for MujocoPlant {
             mount_error: 0.0,
         };
         self.tau_max = [[0.0; NUM_JOINTS]; ROBOTS];
+        self.tau_demand = [[0.0; NUM_JOINTS]; ROBOTS];
         self.joint_margin = [f64::INFINITY; ROBOTS];
         let plans = core::array::from_fn(|i| {
             RobotPlan::from_nmpc(
@@ -199,7 +213,7 @@ impl TeamPlant for MujocoPlant {
             let tau = self.torques();
             for i in 0..ROBOTS {
                 for j in 0..NUM_JOINTS {
-                    self.tau_max[i][j] = self.tau_max[i][j].max(tau[i][j].abs());
+                    self.tau_max[i][j] = max_or_nan(self.tau_max[i][j], tau[i][j].abs());
                 }
             }
             self.sim.set_all_torques(&tau);
@@ -230,7 +244,7 @@ impl TeamPlant for MujocoPlant {
                         report.grf_applied[i][l][c] += forces[l][c];
                     }
                 }
-                report.mount_error = report.mount_error.max(self.sim.mount_separation(i));
+                report.mount_error = max_or_nan(report.mount_error, self.sim.mount_separation(i));
             }
             if !self.sim.team_srb_state().iter().all(|v| v.is_finite()) {
                 anyhow::bail!("MuJoCo's state is not finite at t = {:.3} s", self.sim.time());
@@ -262,6 +276,7 @@ impl TeamPlant for MujocoPlant {
         Some(FullOrder {
             trunk_z: self.trunk_z,
             tau_max: self.tau_max,
+            tau_demand: self.tau_demand,
             joint_margin: self.joint_margin,
         })
     }
