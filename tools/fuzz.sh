@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Coverage-guided fuzzing of the core's wire decoders (fuzz/, checks in fuzz/checks/). Builds the libFuzzer
+# Coverage-guided fuzzing of the core's wire decoders and of the text parsers (scenario, configuration,
+# instance and result files; fuzz/, checks in fuzz/checks/). Builds the libFuzzer
 # targets on the stable toolchain: plain cargo with the sanitizer-coverage codegen flags cargo-fuzz passes
 # with `--sanitizer none` (stable options: no nightly, no cargo-fuzz to install; libfuzzer-sys compiles
 # libFuzzer with the system's C++ compiler). Then runs each target for a bounded time on its committed
@@ -18,7 +19,8 @@ if [ "${1:-}" = --minimize ]; then
     shift
 fi
 seconds=${1:-20}
-targets=${FUZZ_TARGETS:-link_envelope link_stream link_can link_messages dds_go2 dds_pose dds_rpc}
+targets=${FUZZ_TARGETS:-link_envelope link_stream link_can link_messages dds_go2 dds_pose dds_rpc
+    toml_scenario toml_config json_instance json_result}
 
 command -v c++ >/dev/null || {
     echo "fuzz: installing g++ (libFuzzer is C++)" >&2
@@ -64,12 +66,14 @@ for target in $targets; do
     fi
     grep -E '^#[0-9]+[[:space:]]+(INITED|DONE)|^stat::(number_of_executed_units|average_exec_per_sec)' "$log" >&2
     if [ "$minimize" = 1 ]; then
-        # The seeds stay (a valid message of every kind, for the replay test); of the rest, the smallest
-        # inputs that reach every edge still unreached (hit counts ignored: they would keep hundreds more).
+        # The seeds stay (a valid message of every kind, the shipped files, for the replay test), and so do
+        # the inputs that once failed a check (crash-*, regressions); of the rest, a smallest set of inputs
+        # that reaches every edge still unreached (greedy set cover, a third fewer files than libFuzzer's
+        # plain merge; hit counts ignored: they would keep hundreds more).
         merged="$scratch/$target.merged"
         mkdir -p "$merged"
-        find "$corpus" -name 'seed-*' -exec cp {} "$merged" \;
-        "$bin/$target" "${options[@]}" -use_counters=0 -merge=1 "$merged" "$corpus" "$found" 2>&1 |
+        find "$corpus" \( -name 'seed-*' -o -name 'crash-*' \) -exec cp {} "$merged" \;
+        "$bin/$target" "${options[@]}" -use_counters=0 -set_cover_merge=1 "$merged" "$corpus" "$found" 2>&1 |
             grep -E '^MERGE-OUTER: [0-9]+ new' >&2
         rm -rf "$corpus"
         mv "$merged" "$corpus"

@@ -2,6 +2,9 @@
 //! model, gait), the runtime's rates and start sequence, the safety limits, and per robot its network
 //! interface, DDS domain, description and gains. Unknown keys are refused; every number has a range
 //! (the table is [`Config::bounds`]); errors name the key, and the range with its reason.
+//!
+//! Self-contained (no `crate::` paths): the fuzz checks compile this file on their own
+//! (`fuzz/checks/src/lib.rs`), without the runtime's DDS.
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -13,7 +16,7 @@ use tandem_core::control::health::HealthLimits;
 use tandem_core::control::safety::SafetyLimits;
 use tandem_core::math::vec3::V3;
 use tandem_core::wbc::WbcGains;
-use tandem_mission::scenario::{KeyRange, RobotName, Scenario};
+use tandem_mission::scenario::{parse_toml, KeyRange, RobotName, Scenario};
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -358,11 +361,7 @@ impl Config {
     }
 
     pub fn parse(text: &str) -> Result<Config> {
-        let de = toml::Deserializer::new(text);
-        let c: Config = serde_path_to_error::deserialize(de).map_err(|e| {
-            let path = e.path().to_string();
-            anyhow::anyhow!("key `{path}`: {}", e.into_inner().message().trim())
-        })?;
+        let c: Config = parse_toml(text)?;
         c.validate()?;
         Ok(c)
     }

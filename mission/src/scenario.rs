@@ -315,11 +315,7 @@ impl Scenario {
     }
 
     pub fn parse(text: &str) -> Result<Scenario> {
-        let de = toml::Deserializer::new(text);
-        let s: Scenario = serde_path_to_error::deserialize(de).map_err(|e| {
-            let path = e.path().to_string();
-            anyhow::anyhow!("key `{path}`: {}", e.into_inner().message().trim())
-        })?;
+        let s: Scenario = parse_toml(text)?;
         s.validate()?;
         Ok(s)
     }
@@ -651,6 +647,60 @@ fn team(
 
 pub fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// Parses TOML text into `T` (a scenario, the Go2 runtime's configuration). An error names the key it is
+/// about (``key `start.payload_xy`: invalid length 1, …``), or, when it is about none (text that is not
+/// TOML, a duplicate key, a missing top-level key), the line and column where it was found. An array
+/// longer than its key holds is refused too (the TOML deserializer fills a fixed-size array from the first
+/// entries and drops the rest).
+pub fn parse_toml<T: serde::de::DeserializeOwned + Serialize>(text: &str) -> Result<T> {
+    let value: T = serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
+        let path = e.path().to_string();
+        let e = e.into_inner();
+        // Some syntax errors come without a message (`name = ` and the end of the text).
+        let message = match e.message().trim() {
+            "" => "not valid TOML",
+            m => m,
+        };
+        match e.span() {
+            Some(span) if path == "." => {
+                // 1-based, in characters, as the TOML parser's own report counts them.
+                let before = &text.as_bytes()[..span.start.min(text.len())];
+                let line = 1 + before.iter().filter(|&&b| b == b'\n').count();
+                let start = before.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+                let column = 1 + before[start..].iter().filter(|&&b| (b & 0xc0) != 0x80).count();
+                anyhow::anyhow!("line {line}, column {column}: {message}")
+            }
+            _ => anyhow::anyhow!("key `{path}`: {message}"),
+        }
+    })?;
+    if let (Ok(doc), Ok(read)) = (toml::from_str(text), toml::Value::try_from(&value)) {
+        if let Some((key, found, held)) = longer_array(&doc, &read, String::new()) {
+            bail!("key `{key}`: invalid length {found}, expected an array of length {held}");
+        }
+    }
+    Ok(value)
+}
+
+/// The first array of `doc` (the text) longer than the same key's in `read` (what was read of it), with
+/// both lengths.
+fn longer_array(doc: &toml::Value, read: &toml::Value, path: String) -> Option<(String, usize, usize)> {
+    match (doc, read) {
+        (toml::Value::Array(d), toml::Value::Array(r)) if d.len() > r.len() => Some((path, d.len(), r.len())),
+        (toml::Value::Array(d), toml::Value::Array(r)) => {
+            (d.iter().zip(r).enumerate()).find_map(|(i, (d, r))| longer_array(d, r, format!("{path}[{i}]")))
+        }
+        (toml::Value::Table(d), toml::Value::Table(r)) => d.iter().find_map(|(k, d)| {
+            let path = if path.is_empty() {
+                k.clone()
+            } else {
+                format!("{path}.{k}")
+            };
+            longer_array(d, r.get(k)?, path)
+        }),
+        _ => None,
+    }
 }
 
 /// The value at `path` of `doc`, a key path as [`number_paths`] spells them (`robot[1].gains.kp_com[2]`);

@@ -182,3 +182,24 @@ fn errors_name_the_key_the_value_and_the_range() {
     );
     assert!(e.contains("key `plant.grf_lag_s`: NaN is outside [0, 1]"), "{e}");
 }
+
+/// What fuzzing found (`fuzz/corpus/toml_scenario/crash-*`): an array longer than its key holds is
+/// refused, not cut to length; a syntax error gives a reason and its place.
+#[test]
+fn longer_arrays_and_syntax_errors_are_refused_with_a_reason() {
+    let e = format!(
+        "{:#}",
+        Scenario::parse(&EVERY_KEY.replace("xy = [2.0, 1.0]", "xy = [2.0, 1.0, 7.0]")).unwrap_err()
+    );
+    assert_eq!(
+        e,
+        "key `obstacles[0].xy`: invalid length 3, expected an array of length 2"
+    );
+    let e = format!("{:#}", Scenario::parse("name = ").unwrap_err());
+    assert_eq!(e, "line 1, column 8: not valid TOML");
+    let e = format!(
+        "{:#}",
+        Scenario::parse("name = \"a\"\nname = \"b\"\n").unwrap_err()
+    );
+    assert_eq!(e, "line 2, column 1: duplicate key `name` in document root");
+}

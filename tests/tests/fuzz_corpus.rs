@@ -1,7 +1,7 @@
 //! The fuzz corpus (`fuzz/corpus/<target>/`) as a regression suite: every committed input through its
 //! target's checks (`tandem_fuzz_checks`, the same code the libFuzzer targets run), uninstrumented, in every
-//! `cargo test --workspace`. And the corpus's seeds: valid encoded messages of every kind, checked to be
-//! the current format's, written by `TANDEM_WRITE_SEEDS=1 cargo test -p tandem-tests --test fuzz_corpus`
+//! `cargo test --workspace`. And the corpus's seeds: valid encoded messages of every kind and the shipped
+//! scenario, configuration, instance and result files, checked to be the current ones, written by `TANDEM_WRITE_SEEDS=1 cargo test -p tandem-tests --test fuzz_corpus`
 //! (then `tools/fuzz.sh --minimize` merges what they reach).
 
 use std::fs;
@@ -21,7 +21,10 @@ use tandem_core::wire::link::{HEADER, MAX_FRAME, TRAILER};
 use tandem_core::wire::pose::{FrameId, Odometry, PoseStamped};
 use tandem_core::wire::rpc::{motion_switcher, Request, Response, STATUS_OK};
 use tandem_fuzz_checks::{can, TARGETS};
-use tandem_mission::scenario::Scenario;
+use tandem_linux::config::{Config, Gains, PoseKind, PoseSource, StampClock};
+use tandem_mission::instance::{parse_json, InstanceFile, IntegratorFile};
+use tandem_mission::scenario::{Body, DenseProducts, Noise, RobotName, Scenario, SolveMode};
+use tandem_mission::solution::ResultFile;
 use tandem_testkit::{root, shipped_scenario};
 
 fn corpus(target: &str) -> PathBuf {
@@ -56,8 +59,9 @@ fn every_corpus_input_passes_its_targets_checks() {
 }
 
 /// The seeds of every target, `fuzz/corpus/<target>/seed-<what>`, are the messages as this checkout
-/// encodes them: a change of the link's or the wire's format fails here until the seeds are written again,
-/// with `TANDEM_WRITE_SEEDS=1` (then `tools/fuzz.sh --minimize` merges what they reach).
+/// encodes them and the files it ships: a change of the link's or the wire's format, or of a shipped file,
+/// fails here until the seeds are written again, with `TANDEM_WRITE_SEEDS=1` (then `tools/fuzz.sh
+/// --minimize` merges what they reach).
 #[test]
 fn the_corpus_holds_the_current_seeds() {
     let envelopes = envelopes();
@@ -96,6 +100,7 @@ fn the_corpus_holds_the_current_seeds() {
     for (target, what, bytes) in dds_samples() {
         seeds.push((target, what.into(), bytes));
     }
+    seeds.extend(files());
     let write = std::env::var_os("TANDEM_WRITE_SEEDS").is_some();
     let mut stale = Vec::new();
     for (target, what, bytes) in seeds {
@@ -247,4 +252,136 @@ fn dds_samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             sample(|o| response.encode_sample(o).unwrap()),
         ),
     ]
+}
+
+/// The shipped text files, by target: every scenario and configuration as it is; instance and result
+/// files compact (their pretty-printed text would pass the fuzzer's 12 KiB length limit), an instance
+/// with the other integrator, and a result file of the trajectory alone.
+fn files() -> Vec<(&'static str, String, Vec<u8>)> {
+    let mut seeds = Vec::new();
+    for (target, dir) in [
+        ("toml_scenario", "host-sim/scenarios"),
+        ("toml_config", "host-linux/config"),
+    ] {
+        for entry in fs::read_dir(root().join(dir)).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let what = path.file_stem().unwrap().to_string_lossy().into_owned();
+                let text = fs::read_to_string(&path).unwrap();
+                // Accepted: a seed that is refused reaches little of the parser.
+                let accepted = match target {
+                    "toml_scenario" => Scenario::parse(&text).map(drop),
+                    _ => Config::parse(&text).map(drop),
+                };
+                accepted.unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                seeds.push((target, what, text.into_bytes()));
+            }
+        }
+    }
+    // Every key, the optional ones included: tokens the fuzzer would not find by itself.
+    seeds.push(("toml_scenario", "every-key".into(), every_scenario_key()));
+    seeds.push(("toml_config", "every-key".into(), every_config_key()));
+    let read = |path: &str| fs::read_to_string(root().join(path)).unwrap();
+    let standstill: InstanceFile = parse_json(&read("host-sim/tests/data/standstill.json")).unwrap();
+    let mut rk4 = standstill.clone();
+    rk4.model.integrator = IntegratorFile::Rk4;
+    let random: InstanceFile = parse_json(&read("tests/benches/data/random_000.json")).unwrap();
+    let result: ResultFile = parse_json(&read("host-sim/tests/data/standstill.result.json")).unwrap();
+    let alone = ResultFile::from_trajectory(&result.to_trajectory().unwrap());
+    for instance in [&standstill, &rk4, &random] {
+        instance.to_problem().unwrap();
+    }
+    seeds.extend([
+        (
+            "json_instance",
+            "standstill".into(),
+            serde_json::to_vec(&standstill).unwrap(),
+        ),
+        (
+            "json_instance",
+            "standstill-rk4".into(),
+            serde_json::to_vec(&rk4).unwrap(),
+        ),
+        (
+            "json_instance",
+            "random_000".into(),
+            serde_json::to_vec(&random).unwrap(),
+        ),
+        (
+            "json_result",
+            "standstill".into(),
+            serde_json::to_vec(&result).unwrap(),
+        ),
+        (
+            "json_result",
+            "trajectory".into(),
+            serde_json::to_vec(&alone).unwrap(),
+        ),
+    ]);
+    seeds
+}
+
+/// exp3 (obstacles, pushes) with every optional key of a scenario given and every enumeration's other
+/// value, written out.
+fn every_scenario_key() -> Vec<u8> {
+    let mut s = Scenario::read(&shipped_scenario("exp3")).unwrap();
+    s.robot = RobotName::Go1;
+    s.measure_payload = true;
+    let c = &mut s.controller;
+    c.payload_inertia = Some([0.06, 0.3, 0.32]);
+    c.mode = SolveMode::Rti;
+    c.rti_steps = 2;
+    c.dense_products = DenseProducts::Portable;
+    let p = &mut s.plant;
+    p.payload_inertia = Some([0.1, 0.6, 0.7]);
+    p.payload_mounts = Some([[0.45, 0.0, 0.0], [-0.45, 0.0, 0.0]]);
+    p.robot_mount = Some([0.0, 0.0, 0.12]);
+    p.dt = Some(5e-4);
+    p.grf_lag_s = 0.01;
+    p.grf_delay_s = 0.005;
+    p.noise = Noise {
+        position_m: 0.001,
+        angle_rad: 0.002,
+        velocity_mps: 0.01,
+        rate_radps: 0.02,
+    };
+    s.pushes[1].body = Body::Payload;
+    let text = toml::to_string(&s).unwrap();
+    Scenario::parse(&text).unwrap();
+    text.into_bytes()
+}
+
+/// host-linux/config/sim.toml with every optional key of a configuration given, robot 1's pose source a
+/// `pose_stamped` one.
+fn every_config_key() -> Vec<u8> {
+    let text = fs::read_to_string(root().join("host-linux/config/sim.toml")).unwrap();
+    let mut c = Config::parse(&text).unwrap();
+    let r = &mut c.robot[0];
+    r.rolling_radius_m = Some(0.022);
+    r.touchdown_settle_s = Some(0.12);
+    r.pose = Some(PoseSource {
+        topic: "rt/mocap/pose".into(),
+        kind: PoseKind::PoseStamped,
+        frame_origin_m: [1.0, 2.0, 0.0],
+        frame_yaw_rad: 0.5,
+        tracked_point_m: [0.2, 0.0, 0.1],
+        position_std_m: Some(0.01),
+        heading_std_rad: Some(0.02),
+        stamp_clock: StampClock::Realtime,
+        timeout_s: 0.5,
+    });
+    r.gains = Gains {
+        kp_com: Some([100.0, 100.0, 200.0]),
+        kd_com: Some([20.0, 20.0, 30.0]),
+        kp_rot: Some([300.0, 300.0, 200.0]),
+        kd_rot: Some([30.0, 30.0, 22.5]),
+        kp_swing: Some(400.0),
+        kd_swing: Some(40.0),
+        kd_stance: Some(0.5),
+        kp_swing_joint: Some(10.0),
+        kd_swing_joint: Some(1.0),
+    };
+    let text = toml::to_string(&c).unwrap();
+    Config::parse(&text).unwrap();
+    text.into_bytes()
 }
