@@ -26,8 +26,7 @@ pub fn measurement(s: &LowState, stance: [bool; 4]) -> EstimatorMeasurement {
 /// scaled down together. A term whose gain is zero adds nothing whatever the measurement; when the
 /// measurement leaves the PD terms unknown (NaN) only `τ_ff` is clipped.
 pub fn limited(c: &JointCommand, q: f64, dq: f64, limit: f64) -> JointCommand {
-    let term = |gain: f64, error: f64| if gain == 0.0 { 0.0 } else { gain * error };
-    let pd = term(c.kp, c.q_des - q) + term(c.kd, c.qd_des - dq);
+    let pd = c.pd_torque(q, dq);
     if !pd.is_finite() {
         return JointCommand {
             tau_ff: c.tau_ff.clamp(-limit, limit),
@@ -104,7 +103,7 @@ mod tests {
             };
             let (q, dq) = (0.05, -0.5);
             let l = limited(&c, q, dq, limit);
-            let total = l.tau_ff + l.kp * (l.q_des - q) + l.kd * (l.qd_des - dq);
+            let total = l.torque(q, dq);
             assert!(
                 total.abs() <= limit + 1e-9 && l.tau_ff.abs() <= limit,
                 "{c:?} → {l:?}: {total}"

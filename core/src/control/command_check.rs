@@ -92,8 +92,7 @@ fn check_one(
     if c.kp != 0.0 && !(wire(spec.lower)..=wire(spec.upper)).contains(&c.q_des) {
         return Some(CommandDefect::Position { q_des: c.q_des });
     }
-    let term = |gain: f64, error: f64| if gain == 0.0 { 0.0 } else { gain * error };
-    let tau = c.tau_ff + term(c.kp, c.q_des - q) + term(c.kd, c.qd_des - dq);
+    let tau = c.torque(q, dq);
     // An unknown (NaN) torque is not a bounded one.
     if tau.is_nan() || tau.abs() > limit + TORQUE_SLACK {
         return Some(CommandDefect::Torque { tau });

@@ -130,6 +130,22 @@ pub struct JointCommand {
     pub kd: f64,
 }
 
+impl JointCommand {
+    /// The PD part of the motor law at joint angle `q` and rate `dq`, `kp (q_des − q) + kd (q̇_des − q̇)`.
+    /// A term whose gain is zero adds nothing whatever the measurement: a damper's unknown angle is no
+    /// unknown torque.
+    pub fn pd_torque(&self, q: f64, dq: f64) -> f64 {
+        let term = |gain: f64, error: f64| if gain == 0.0 { 0.0 } else { gain * error };
+        term(self.kp, self.q_des - q) + term(self.kd, self.qd_des - dq)
+    }
+
+    /// The torque the Go2's motor law produces from this command at joint angle `q` and rate `dq`:
+    /// `τ_ff` plus [`Self::pd_torque`].
+    pub fn torque(&self, q: f64, dq: f64) -> f64 {
+        self.tau_ff + self.pd_torque(q, dq)
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum WbcError {
     Dynamics(DynamicsError),
@@ -659,11 +675,6 @@ mod tests {
         }
     }
 
-    /// The torque the Go2's motor law produces from command `c` at joint angle `q` and rate `v`.
-    fn motor_torque(c: &JointCommand, q: f64, v: f64) -> f64 {
-        c.tau_ff + c.kp * (c.q_des - q) + c.kd * (c.qd_des - v)
-    }
-
     /// A CoM target far above asks for more than the motors give (with fz_max lifted so that the torques
     /// bind first), standing still and with the joints moving at ±3 rad/s and a foot swinging toward a
     /// target 0.3 m off: the torques stop at their limits and the forces stay inside the friction
@@ -696,7 +707,7 @@ mod tests {
             let mut at_limit = 0;
             for j in 0..NUM_JOINTS {
                 let limit = wbc.tau_max[j];
-                let tau = motor_torque(&cmd[j], q[7 + j], v[6 + j]);
+                let tau = cmd[j].torque(q[7 + j], v[6 + j]);
                 assert!(
                     tau.abs() <= limit + slack,
                     "moving {moving}, joint {j}: {tau} N m"

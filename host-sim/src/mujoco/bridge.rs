@@ -213,13 +213,10 @@ impl StateFault {
             .find(|(_, n)| *n == kind)
             .map(|(k, _)| *k)
             .ok_or_else(|| format!("--fault: no fault `{kind}`; kinds: {}", kinds()))?;
-        match at.parse::<f64>() {
-            Ok(t) if t.is_finite() && t >= 0.0 => Ok((kind, t)),
-            _ => Err(format!(
-                "--fault {}: T must be a time ≥ 0 s, got `{at}`",
-                kind.name()
-            )),
-        }
+        // Its range is `Bridge::new`'s to check, as for options made in code.
+        at.parse::<f64>()
+            .map(|t| (kind, t))
+            .map_err(|_| format!("--fault {}: T must be a time in s, got `{at}`", kind.name()))
     }
 
     /// Puts the fault into state `st`'s fields (`corrupt_crc` has none: it is the CRC); `since` is the tick

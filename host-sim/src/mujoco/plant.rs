@@ -145,7 +145,7 @@ impl MujocoPlant {
             // command's `τ_ff` before the WBC's safety clip): the torque the WBC bounds.
             for (j, c) in cmd.iter().enumerate() {
                 let (qj, vj) = (q[7 + j], v[6 + j]);
-                let tau = info.tau[j] + c.kp * (c.q_des - qj) + c.kd * (c.qd_des - vj);
+                let tau = info.tau[j] + c.pd_torque(qj, vj);
                 self.tau_demand[i][j] = max_or_nan(self.tau_demand[i][j], tau.abs());
             }
             self.commands[i] = cmd;
@@ -159,7 +159,7 @@ impl MujocoPlant {
             let s = self.sim.robot_state(i);
             core::array::from_fn(|j| {
                 let c = &self.commands[i][j];
-                let tau = c.tau_ff + c.kp * (c.q_des - s.q[j]) + c.kd * (c.qd_des - s.dq[j]);
+                let tau = c.torque(s.q[j], s.dq[j]);
                 let limit = self.wbc[i].torque_limit(j);
                 tau.clamp(-limit, limit)
             })
