@@ -15,6 +15,7 @@ Usage::
     python tools/ipopt_reference.py INSTANCE.json [--out RESULT.json]
         [--tol 1e-8] [--max-iter K] [--warm RESULT.json] [--repeat N] [--quiet]
         [--init x0|xref] [--bound-relax-factor 0] [--ipopt-print-level 0]
+        [--hessian exact|gauss-newton]
 
 Set up the environment first with ``bash tools/setup-venv.sh`` and run it with
 ``.venv/bin/python``.
@@ -609,14 +610,35 @@ def violations(prob: Problem, w: np.ndarray) -> dict:
 # Solving
 # ----------------------------------------------------------------------------
 
+HESSIANS = ("exact", "gauss-newton")
+
+
+def gauss_newton_hessian(prob: Problem) -> ca.Function:
+    """The Hessian of the Lagrangian without the constraints' curvature: the objective's alone (scaled by
+    IPOPT's ``lam_f``), as tandem's solver forms it.  IPOPT adds the barrier terms of the bounds and of
+    the inequality rows' slacks itself (``∇gᵀ Σ ∇g`` in its condensed system), so this is tandem's
+    Hessian model inside IPOPT's algorithm: comparing the two settings measures what the constraints'
+    curvature (the dynamics', the coupling's and the barrier rows') buys in iterations."""
+    w, J = prob.nlp["x"], prob.nlp["f"]
+    lam_f = ca.SX.sym("lam_f")
+    lam_g = ca.SX.sym("lam_g", prob.n_g)
+    p = ca.SX.sym("p", 0)
+    H = ca.triu(lam_f * ca.hessian(J, w)[0])
+    return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+
+
 def make_solver(prob: Problem, tol: float, max_iter: int, warm_duals: bool,
-                print_level: int, bound_relax_factor: float = 0.0) -> ca.Function:
-    """IPOPT (MUMPS, exact Hessian) on the NLP.
+                print_level: int, bound_relax_factor: float = 0.0, hessian: str = "exact") -> ca.Function:
+    """IPOPT (MUMPS) on the NLP, with the exact Hessian of the Lagrangian or its Gauss–Newton part
+    (``hessian``, one of ``HESSIANS``; see ``gauss_newton_hessian``).
 
     ``bound_relax_factor`` defaults to 0 here (IPOPT's own default is 1e-8), so that
     the returned point satisfies the bounds and inequality rows exactly instead of
     to within 1e-8 * max(1, |bound|) (1.5e-6 N on fz <= 150).
     """
+    if hessian not in HESSIANS:
+        raise InputError(f"hessian: expected one of {', '.join(HESSIANS)}, got {hessian!r}")
     opts = {
         "ipopt.tol": tol,
         "ipopt.bound_relax_factor": bound_relax_factor,
@@ -635,6 +657,8 @@ def make_solver(prob: Problem, tol: float, max_iter: int, warm_duals: bool,
             "ipopt.warm_start_mult_bound_push": 1e-9,
             "ipopt.mu_init": 1e-6,
         })
+    if hessian == "gauss-newton":
+        opts["hess_lag"] = gauss_newton_hessian(prob)
     return ca.nlpsol("tandem_ipopt", "ipopt", prob.nlp, opts)
 
 
@@ -647,7 +671,7 @@ def timing_stats(times_ms: list[float]) -> dict:
 
 def solve(inst: Instance, tol: float = 1e-8, max_iter: int = 3000, warm: dict | None = None,
           repeat: int = 1, print_level: int = 0, init: str = "x0",
-          bound_relax_factor: float = 0.0, log=print) -> dict:
+          bound_relax_factor: float = 0.0, hessian: str = "exact", log=print) -> dict:
     """Build the NLP once, solve it ``repeat`` times from the same start; return a result dict."""
     prob = build_problem(inst)
     log(f"decision variables: {prob.n_w}")
@@ -662,7 +686,7 @@ def solve(inst: Instance, tol: float = 1e-8, max_iter: int = 3000, warm: dict | 
         f"{n_fixed} swing-foot force components fixed to 0 (not counted as rows)")
 
     warm_duals = warm is not None and "lam_g" in warm
-    solver = make_solver(prob, tol, max_iter, warm_duals, print_level, bound_relax_factor)
+    solver = make_solver(prob, tol, max_iter, warm_duals, print_level, bound_relax_factor, hessian)
     args = {"x0": warm["w"] if warm else initial_guess(inst, init),
             "lbx": prob.lbw, "ubx": prob.ubw, "lbg": prob.lbg, "ubg": prob.ubg}
     if warm_duals:
@@ -702,7 +726,7 @@ def solve(inst: Instance, tol: float = 1e-8, max_iter: int = 3000, warm: dict | 
         "lam_g": lam_g.tolist(),
         "lam_x": lam_x.tolist(),
         "solver": {
-            "name": "ipopt (casadi " + ca.__version__ + ", mumps, exact hessian)",
+            "name": "ipopt (casadi " + ca.__version__ + f", mumps, {hessian} hessian)",
             "return_status": ret,
             "tol": tol,
             "bound_relax_factor": bound_relax_factor,
@@ -760,6 +784,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="IPOPT print_level (default 0; 5 shows the iteration log)")
     ap.add_argument("--bound-relax-factor", type=float, default=0.0,
                     help="IPOPT bound_relax_factor (default 0: exact feasibility; IPOPT's default is 1e-8)")
+    ap.add_argument("--hessian", choices=HESSIANS, default="exact",
+                    help="the Hessian of the Lagrangian IPOPT uses: exact (default) or gauss-newton (the "
+                         "objective's alone, the constraints' curvature left out, as tandem's solver does)")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
     args = ap.parse_args(argv)
     if args.repeat < 1:
@@ -784,7 +811,7 @@ def main(argv: list[str] | None = None) -> int:
 
     res = solve(inst, tol=args.tol, max_iter=args.max_iter, warm=warm, repeat=args.repeat,
                 print_level=0 if args.quiet else args.ipopt_print_level, init=args.init,
-                bound_relax_factor=args.bound_relax_factor, log=log)
+                bound_relax_factor=args.bound_relax_factor, hessian=args.hessian, log=log)
     log(format_summary(res))
     if args.out:
         with open(args.out, "w", encoding="utf-8") as fh:

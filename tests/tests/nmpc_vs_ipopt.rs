@@ -41,8 +41,9 @@ struct Reference {
     seconds: f64,
 }
 
-/// Runs the IPOPT reference on one instance; `Err` says why there is no usable reference.
-fn ipopt(python: &Path, instance: &Path, out: &Path) -> Result<Reference, String> {
+/// Runs the IPOPT reference on one instance with the given Hessian (`exact` or `gauss-newton`,
+/// `ipopt_reference.py --hessian`); `Err` says why there is no usable reference.
+fn ipopt(python: &Path, instance: &Path, out: &Path, hessian: &str) -> Result<Reference, String> {
     let root = workspace_root();
     let t0 = Instant::now();
     let run = Command::new(python)
@@ -50,7 +51,7 @@ fn ipopt(python: &Path, instance: &Path, out: &Path) -> Result<Reference, String
         .arg(instance)
         .arg("--out")
         .arg(out)
-        .arg("--quiet")
+        .args(["--quiet", "--hessian", hessian])
         // One BLAS/OpenMP thread per process: the jobs already fill the cores.
         .envs(["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"].map(|v| (v, "1")))
         .current_dir(&root)
@@ -127,7 +128,7 @@ fn nmpc_matches_ipopt_on_random_instances_and_standstill() {
                         break;
                     };
                     let out = dir.path().join(format!("{name}.ipopt.json"));
-                    let r = ipopt(&python, path, &out);
+                    let r = ipopt(&python, path, &out, "exact");
                     references.lock().unwrap()[i] = Some(r);
                 })
             })
@@ -243,4 +244,42 @@ fn nmpc_matches_ipopt_on_random_instances_and_standstill() {
         failures.len(),
         failures.join("\n")
     );
+}
+
+/// `tools/hessian_iterations.py` measures what the exact Hessian buys by running IPOPT with and without the
+/// constraints' curvature (`--hessian gauss-newton`): that comparison means something only if the
+/// Gauss–Newton IPOPT solves the same problem. It must reach the exact Hessian's optimum, and tandem's.
+#[test]
+fn ipopt_with_the_gauss_newton_hessian_reaches_the_same_optimum() {
+    let python = venv_python();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut instances = make_instances(dir.path(), SEED, 2);
+    instances.push(standstill_path());
+    for path in &instances {
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        let [exact, gn] = ["exact", "gauss-newton"].map(|h| {
+            ipopt(&python, path, &dir.path().join(format!("{name}.{h}.json")), h)
+                .unwrap_or_else(|e| panic!("{name}, {h} Hessian: {e}"))
+        });
+        let t = tandem(path);
+        let (j_exact, j_gn) = (exact.result.cost.unwrap(), gn.result.cost.unwrap());
+        for (what, j) in [("IPOPT Gauss-Newton", j_gn), ("tandem", t.info.cost)] {
+            let rel = (j - j_exact) / j_exact.abs();
+            assert!(
+                rel.abs() <= COST_REL_TOL,
+                "{name}: {what} cost {j} against IPOPT exact {j_exact} (relative {rel:.3e})"
+            );
+        }
+        let dx = max_abs_diff(&gn.traj.x, &exact.traj.x);
+        assert!(
+            dx < 1e-4,
+            "{name}: the two IPOPT plans' states differ by {dx:.3e}"
+        );
+        println!(
+            "{name}: iterations IPOPT exact {}, Gauss-Newton {}, tandem {}; max |dx| {dx:.2e}",
+            exact.result.iterations.unwrap_or(0),
+            gn.result.iterations.unwrap_or(0),
+            t.info.iterations
+        );
+    }
 }
