@@ -193,6 +193,11 @@ pub struct Controller {
     /// prediction safe, and the continuous plant strays from that prediction by a fraction of a millimetre
     /// per tick; a small tightening keeps the plant itself safe. Zero gives the paper's rows exactly.
     pub margin_m: f64,
+    /// Estimate the payload's mass and centre online and hand the NMPC's model the mass each tick
+    /// ([`tandem_core::control::payload`]); false keeps the paper's fixed model (`payload_mass`).
+    pub estimate_payload: bool,
+    /// The estimated mass stays within `[lo, hi]` (kg); `payload_mass` must lie within them.
+    pub payload_mass_bounds: [f64; 2],
 }
 
 impl Default for Controller {
@@ -211,6 +216,8 @@ impl Default for Controller {
             fz_max: 150.0,
             lead_m: 0.25,
             margin_m: 0.01,
+            estimate_payload: false,
+            payload_mass_bounds: [1.0, 30.0],
         }
     }
 }
@@ -350,6 +357,15 @@ impl Scenario {
                     );
                 }
             }
+        }
+        let c = &self.controller;
+        let [lo, hi] = c.payload_mass_bounds;
+        if c.estimate_payload && !(lo..=hi).contains(&c.payload_mass) {
+            bail!(
+                "key `controller.payload_mass`: {} kg is not within `controller.payload_mass_bounds` = [{lo}, {hi}]; \
+                 the estimate starts at the model's mass and stays within the bounds",
+                c.payload_mass
+            );
         }
         let time_needed = dist(self.start.payload_xy, self.goal.payload_xy) / self.v_des + self.gait.stand_s;
         if time_needed > self.duration_s {
@@ -498,6 +514,14 @@ impl Scenario {
         );
         one("controller.lead_m", c.lead_m, R::above(0.0, 5.0, "m"));
         one("controller.margin_m", c.margin_m, R::closed(0.0, 0.5, "m"));
+        let [lo, hi] = c.payload_mass_bounds;
+        one("controller.payload_mass_bounds[0]", lo, model_mass);
+        one(
+            "controller.payload_mass_bounds[1]",
+            hi,
+            R::closed(lo, 50.0, "kg: from `controller.payload_mass_bounds[0]`"),
+        );
+
         if let Some(dt) = p.dt {
             one(
                 "plant.dt",

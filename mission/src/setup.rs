@@ -6,6 +6,7 @@
 use crate::scenario::Scenario;
 use anyhow::Result;
 use tandem_core::control::gait::{Footholds, Trot};
+use tandem_core::control::payload::{PayloadEstimator, PayloadFilter};
 use tandem_core::control::planner::{nominal_feet, stand_height, team_pose, Line, Planner};
 use tandem_core::model::barrier::CbfParams;
 use tandem_core::model::problem::ModelParams;
@@ -94,6 +95,24 @@ impl<'s> Setup<'s> {
             simd: self.scenario.controller.dense_products.simd(),
             ..Options::default()
         }
+    }
+
+    /// The payload estimator `[controller] estimate_payload` asks for, on [`Setup::model`]'s payload and
+    /// within `payload_mass_bounds`; `None` when the model stays fixed.
+    pub fn payload_estimator(&self) -> Result<Option<PayloadEstimator>> {
+        let c = &self.scenario.controller;
+        if !c.estimate_payload {
+            return Ok(None);
+        }
+        let filter = PayloadFilter {
+            mass_bounds: c.payload_mass_bounds,
+            ..PayloadFilter::DEFAULT
+        };
+        // The scenario's checks refuse what the estimator would (bounds out of order or range, the model's
+        // mass outside them), naming the key; this is their last line.
+        PayloadEstimator::new(&self.model.team, filter)
+            .map(Some)
+            .map_err(|e| anyhow::anyhow!("key `controller.payload_mass_bounds`: {e:?}"))
     }
 
     /// `h` as the scenario defines safety: its `d_thr`, without the margin the NMPC's rows carry on top.

@@ -36,6 +36,8 @@ mu = 0.6
 fz_max = 150.0
 lead_m = 0.25
 margin_m = 0.01
+estimate_payload = true
+payload_mass_bounds = [1.0, 30.0]
 
 [plant]
 payload_mass = 11.2
@@ -202,4 +204,33 @@ fn longer_arrays_and_syntax_errors_are_refused_with_a_reason() {
         Scenario::parse("name = \"a\"\nname = \"b\"\n").unwrap_err()
     );
     assert_eq!(e, "line 2, column 1: duplicate key `name` in document root");
+}
+
+/// The payload estimator's keys: a model mass outside the estimate's bounds, bounds out of order and a
+/// misspelt key are refused, each naming its key.
+#[test]
+fn payload_estimation_keys_are_refused_by_name() {
+    for (edit, key) in [
+        ("payload_mass = 5.0", "payload_mass = 40.0"),
+        (
+            "payload_mass_bounds = [1.0, 30.0]",
+            "payload_mass_bounds = [10.0, 2.0]",
+        ),
+        ("estimate_payload = true", "estimate_payloads = true"),
+    ]
+    .map(|(from, to)| (EVERY_KEY.replacen(from, to, 1), to))
+    {
+        let e = format!("{:#}", Scenario::parse(&edit).unwrap_err());
+        let named = match key.split(' ').next().unwrap() {
+            "payload_mass" => {
+                "key `controller.payload_mass`: 40 kg is not within `controller.payload_mass_bounds`"
+            }
+            "payload_mass_bounds" => "key `controller.payload_mass_bounds[1]`: 2 is outside [10, 50]",
+            _ => "estimate_payloads",
+        };
+        assert!(e.contains(named), "{key}: {e}");
+    }
+    let mut off = EVERY_KEY.replacen("estimate_payload = true", "estimate_payload = false", 1);
+    off = off.replacen("payload_mass = 5.0", "payload_mass = 40.0", 1);
+    Scenario::parse(&off).expect("without estimation the bounds do not bind the model's mass");
 }

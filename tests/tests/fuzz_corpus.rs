@@ -332,6 +332,8 @@ fn every_scenario_key() -> Vec<u8> {
     c.mode = SolveMode::Rti;
     c.rti_steps = 2;
     c.dense_products = DenseProducts::Portable;
+    c.estimate_payload = true;
+    c.payload_mass_bounds = [2.0, 25.0];
     let p = &mut s.plant;
     p.payload_inertia = Some([0.1, 0.6, 0.7]);
     p.payload_mounts = Some([[0.45, 0.0, 0.0], [-0.45, 0.0, 0.0]]);
