@@ -7,7 +7,7 @@
 //! Logs are plotted as they are: non-finite samples break a line instead of failing the plot, and empty or
 //! constant data still gets axes with a non-zero span.
 
-use crate::record::{PushWindow, RunHeader, StepRecord};
+use crate::record::{PayloadEstimateRecord, PushWindow, RunHeader, StepRecord};
 use anyhow::{ensure, Context, Result};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
@@ -103,7 +103,7 @@ const LEG_LABELS: [&str; 4] = ["FR", "FL", "RR", "RL"];
 type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Writes `layout`, `velocity`, `yaw`, `forces` and `barrier` (and, for a full-order plant's log,
-/// `fullorder`: trunk heights and joint torques) as PNG and SVG into `dir` (created if missing) and returns
+/// `fullorder`: trunk heights and joint torques; with the payload estimated, `payload_estimate`) as PNG and SVG into `dir` (created if missing) and returns
 /// the files written.
 pub fn write_run_plots(dir: &Path, header: &RunHeader, steps: &[StepRecord]) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -115,6 +115,9 @@ pub fn write_run_plots(dir: &Path, header: &RunHeader, steps: &[StepRecord]) -> 
     written.extend(write_figure(&dir.join("barrier"), &BarrierFigure(run))?);
     if steps.iter().any(|s| s.trunk_z.is_some()) {
         written.extend(write_figure(&dir.join("fullorder"), &FullOrderFigure(run))?);
+    }
+    if steps.iter().any(|s| s.payload_estimate.is_some()) {
+        written.extend(write_figure(&dir.join("payload_estimate"), &PayloadFigure(run))?);
     }
     Ok(written)
 }
@@ -422,6 +425,54 @@ impl Figure for YawFigure<'_> {
             zero_line: false,
         };
         draw_panels(root, &run, &run.title("payload yaw"), (1, 1), &[panel])
+    }
+}
+
+/// The payload estimate the NMPC worked with (mass, centre-of-mass offset) against the plant's truth. (Its
+/// σ, a few tenths of a kilogram once the first window is in, would not show at this scale; it is in the
+/// log.)
+struct PayloadFigure<'a>(Run<'a>);
+
+impl Figure for PayloadFigure<'_> {
+    fn size(&self) -> (u32, u32) {
+        TIME_FIGURE
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let run = self.0;
+        let est = |f: &dyn Fn(&PayloadEstimateRecord) -> f64| {
+            run.steps
+                .iter()
+                .filter_map(|s| s.payload_estimate.map(|e| (s.t, f(&e))))
+                .collect::<Vec<_>>()
+        };
+        let truth = |v: Option<f64>| {
+            let t = padded_span(run.steps.iter().map(|s| s.t), 0.0);
+            v.map(|v| vec![(t.start, v), (t.end, v)]).unwrap_or_default()
+        };
+        let t = run.header.payload_truth;
+        let mass = Panel {
+            caption: "payload mass: the estimate the NMPC used against the truth (dashed)".into(),
+            y_desc: "mass (kg)".into(),
+            curves: vec![
+                Curve::solid("estimate", GREEN, 4, est(&|e| e.mass_kg)),
+                Curve::dashed("true", BLACK, 2, truth(t.map(|t| t.mass_kg))),
+            ],
+            zero_line: false,
+        };
+        let com = Panel {
+            caption: "payload centre of mass along the bar, from the model's".into(),
+            y_desc: "offset (m)".into(),
+            curves: vec![
+                Curve::solid("estimate", GREEN, 4, est(&|e| e.com_offset_m)),
+                Curve::dashed("true", BLACK, 2, truth(t.map(|t| t.com_offset_m))),
+            ],
+            zero_line: true,
+        };
+        draw_panels(root, &run, &run.title("payload estimate"), (2, 1), &[mass, com])
     }
 }
 
@@ -1268,6 +1319,7 @@ mod tests {
                 body: "payload".into(),
                 force: [0.0, 40.0, 0.0],
             }],
+            payload_truth: None,
         };
         let dt = 1.0 / 60.0;
         let centre = |t: f64| {
@@ -1347,6 +1399,7 @@ mod tests {
                     tau_max: None,
                     tau_demand: None,
                     joint_margin: None,
+                    payload_estimate: None,
                 }
             })
             .collect();

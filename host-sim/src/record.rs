@@ -23,6 +23,17 @@ pub struct RunHeader {
     pub goal_xy: [f64; 2],
     /// Push windows, for shading the time plots.
     pub pushes: Vec<PushWindow>,
+    /// With `[controller] estimate_payload`: the plant's true payload, to draw the estimate against.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload_truth: Option<PayloadTruth>,
+}
+
+/// The true payload, as the estimator's parameters: its mass and its centre of mass along the bar from
+/// where the controller's model puts it.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct PayloadTruth {
+    pub mass_kg: f64,
+    pub com_offset_m: f64,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -90,6 +101,17 @@ pub struct StepRecord {
     /// Go2 runtime faults below its `joint_margin_rad`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_margin: Option<[f64; ROBOTS]>,
+    /// With `[controller] estimate_payload`: the payload estimate the NMPC worked with this tick.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload_estimate: Option<PayloadEstimateRecord>,
+}
+
+/// One tick's payload estimate ([`tandem_core::control::payload::PayloadEstimate`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PayloadEstimateRecord {
+    pub mass_kg: f64,
+    pub com_offset_m: f64,
+    pub mass_sigma_kg: f64,
 }
 
 /// Writes a log: the header on the first line, then one record per line.

@@ -7,7 +7,9 @@
 use crate::firmware::{Board, Firmware, LinkFault, LinkSummary};
 use crate::noise::Rng;
 use crate::plant::{Grfs, Plant, PlantParams, Pushes, TickReport};
-use crate::record::{write_log, ObstacleInfo, PushWindow, RunHeader, StepRecord};
+use crate::record::{
+    write_log, ObstacleInfo, PayloadEstimateRecord, PayloadTruth, PushWindow, RunHeader, StepRecord,
+};
 use crate::solve::stats;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -15,6 +17,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tandem_core::control::follow::{hold_grfs, stage_grfs};
+use tandem_core::control::payload::PayloadSample;
 use tandem_core::control::planner::Planner;
 use tandem_core::control::reconstruct::payload_state;
 use tandem_core::math::max_or_nan;
@@ -22,7 +25,7 @@ use tandem_core::math::vec3::V3;
 use tandem_core::model::barrier::h_body;
 use tandem_core::model::problem::{Problem, Trajectory};
 use tandem_core::model::srb::NX_SRB;
-use tandem_core::model::team::{lambda_offset, state_offset, BODIES, LEGS, NX, PAYLOAD, ROBOTS};
+use tandem_core::model::team::{lambda_offset, state_offset, Stance, BODIES, LEGS, NX, PAYLOAD, ROBOTS};
 use tandem_core::nmpc::{Nmpc, Outcome, Start};
 use tandem_core::wire::link::messages::{RobotMeasurement, Setup as LinkSetup, TeamState};
 use tandem_mission::scenario::{dist, pushes_at, Scenario, BODY_NAMES};
@@ -89,6 +92,40 @@ pub struct Summary {
     /// With the controller on the firmware: what went over its link.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub link: Option<LinkSummary>,
+    /// With `[controller] estimate_payload`: how the payload estimate ended and how fast it came.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload_estimate: Option<PayloadEstimateSummary>,
+}
+
+/// The payload estimate of a run against the plant's true payload.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct PayloadEstimateSummary {
+    pub true_mass_kg: f64,
+    pub final_mass_kg: f64,
+    pub final_com_offset_m: f64,
+    /// From the start, when the estimate came within 10 % of the true mass to stay (s); null if it did
+    /// not stay there to the end.
+    pub time_to_within_10pct_s: Option<f64>,
+}
+
+impl PayloadEstimateSummary {
+    /// From the log's estimates; `None` without any.
+    fn of(steps: &[StepRecord], true_mass_kg: f64) -> Option<Self> {
+        let last = steps.last()?.payload_estimate?;
+        // Off: farther than 10 % (or not a number).
+        let within = |e: PayloadEstimateRecord| (e.mass_kg - true_mass_kg).abs() <= 0.1 * true_mass_kg;
+        let off = |s: &StepRecord| s.payload_estimate.is_some_and(|e| !within(e));
+        let time_to_within_10pct_s = match steps.iter().rposition(off) {
+            None => Some(steps[0].t),
+            Some(k) => steps.get(k + 1).map(|s| s.t),
+        };
+        Some(PayloadEstimateSummary {
+            true_mass_kg,
+            final_mass_kg: last.mass_kg,
+            final_com_offset_m: last.com_offset_m,
+            time_to_within_10pct_s,
+        })
+    }
 }
 
 /// Where the NMPC and its planner run.
@@ -306,6 +343,16 @@ pub fn run_on(
     )?;
     let mut rng = Rng::new(scenario.seed);
     let push = |t: f64| pushes_at(&scenario.pushes, t);
+    let mut payload = setup.payload_estimator()?;
+    if payload.is_some() && !matches!(controller, Controller::InProcess { .. }) {
+        bail!(
+            "`controller.estimate_payload` needs the NMPC in this process: the firmware's planner keeps the \
+             model it was set up with"
+        );
+    }
+    // The last tick's measured state, the mean GRFs the plant applied over it and its stance: the
+    // payload estimator's sample interval ends at this tick's measurement.
+    let mut last_tick: Option<([f64; NX], Grfs, Stance)> = None;
 
     let ticks = (scenario.duration_s / TS).round() as u64;
     let mut steps = Vec::with_capacity(ticks as usize);
@@ -320,6 +367,16 @@ pub fn run_on(
         let x_meas = plant
             .estimate()
             .unwrap_or_else(|| measure(scenario, &setup.model.team, &x, &mut rng));
+        if let (Some(est), Some((before, grf, stance))) = (payload.as_mut(), &last_tick) {
+            est.update(&PayloadSample {
+                dt: TS,
+                before,
+                after: &x_meas,
+                grf,
+                stance,
+            });
+            planner.model.team.payload = est.payload_params();
+        }
         let feet = plant.feet();
         if let Some(feet) = feet {
             for i in 0..ROBOTS {
@@ -377,6 +434,7 @@ pub fn run_on(
                 break;
             }
         };
+        last_tick = Some((x_meas, report.grf_applied, problem.stages[0]));
         let full_order = plant.full_order();
         steps.push(StepRecord {
             t,
@@ -406,6 +464,14 @@ pub fn run_on(
             tau_max: full_order.map(|f| f.tau_max),
             tau_demand: full_order.map(|f| f.tau_demand),
             joint_margin: full_order.map(|f| f.joint_margin),
+            payload_estimate: payload.as_ref().map(|e| {
+                let e = e.estimate();
+                PayloadEstimateRecord {
+                    mass_kg: e.mass_kg,
+                    com_offset_m: e.com_offset_m,
+                    mass_sigma_kg: e.mass_sigma_kg,
+                }
+            }),
         });
         on_tick(tick + 1, ticks);
         if let Some(why) = fallen(&plant.state(), setup.stand_height) {
@@ -439,6 +505,7 @@ pub fn run_on(
                 force: p.force,
             })
             .collect(),
+        payload_truth: payload.is_some().then_some(payload_truth(setup)?),
     };
     let o = state_offset(PAYLOAD);
     let end = plant.state();
@@ -459,6 +526,7 @@ pub fn run_on(
         summary.reached_goal = false;
         summary.aborted = aborted;
     }
+    summary.payload_estimate = PayloadEstimateSummary::of(&steps, setup.truth()?.payload.mass);
     summary.link = link.map(|mut l| {
         l.ticks_without_plan = steps.iter().filter(|s| s.status == "no_plan").count() as u64;
         l.longest_without_plan = longest_run(steps.iter().map(|s| s.status == "no_plan"));
@@ -468,6 +536,21 @@ pub fn run_on(
         header,
         steps,
         summary,
+    })
+}
+
+/// The plant's payload as the estimator sees it: its mass, and its centre along the bar from the model's
+/// (mounts at the model's less that offset, averaged over the mounts).
+fn payload_truth(setup: &Setup) -> Result<PayloadTruth> {
+    let truth = setup.truth()?;
+    let model = &setup.model.team.payload_mounts;
+    let offset = (0..ROBOTS)
+        .map(|i| model[i][0] - truth.payload_mounts[i][0])
+        .sum::<f64>()
+        / ROBOTS as f64;
+    Ok(PayloadTruth {
+        mass_kg: truth.payload.mass,
+        com_offset_m: offset,
     })
 }
 
@@ -624,6 +707,7 @@ fn summarize(
         realtime_factor: steps.len() as f64 * TS / wall_s.max(1e-9),
         aborted: None,
         link: None,
+        payload_estimate: None,
     }
 }
 

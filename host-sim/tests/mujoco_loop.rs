@@ -167,12 +167,17 @@ fn the_team_trots_in_place_without_drifting() {
 /// every foot carries load in MuJoCo (at least 25.5, 26.0 and 24.4 N measured; the lightest foot reads 0 N
 /// at the halt's tick and 5–57 N at the next).
 fn carried(name: &str, plan_delay: f64) {
-    let scenario = shipped(name);
+    carried_scenario(&shipped(name), plan_delay);
+}
+
+/// [`carried`] for a scenario given whole; returns the run.
+fn carried_scenario(scenario: &Scenario, plan_delay: f64) -> RunOutput {
+    let name = &scenario.name;
     let options = LoopOptions {
         plan_delay,
         ..LoopOptions::default()
     };
-    let out = run_mujoco(&scenario, options, &mut |_, _| {}).unwrap();
+    let out = run_mujoco(scenario, options, &mut |_, _| {}).unwrap();
     let sum = &out.summary;
     println!(
         "{name}: reached {} ({:.3} m), min h {:?} m, solve median {:.2} ms, mount error {:.1e} m",
@@ -197,6 +202,7 @@ fn carried(name: &str, plan_delay: f64) {
         let loaded = st.grf.iter().flatten().all(|f| f[2] > 5.0);
         assert!(st.t < held + 1.5 * ts || loaded, "t = {}: {:?}", st.t, st.grf);
     }
+    out
 }
 
 #[test]
@@ -215,6 +221,26 @@ fn exp2_in_mujoco() {
 /// lowest trunk 0.270 m, against 0.43 rad and 0.270 m without the delay, one run each). With footholds led
 /// by the reference velocity rather than the measured one, the team came back to its line with its feet
 /// 7–10 cm beside its CoMs, stood so at the halt, and tipped over its right feet 4 s into the hold.
+/// exp2 with `[controller] estimate_payload`: carried as [`carried`] asserts, and the estimate — from
+/// MuJoCo's contact forces and its robots' states, legs with mass included — within 10 % of the true 11.2 kg
+/// in under 3 s of walking, within 2 % at the end. Measured (one run each): within 10 % at 1.27 s, 11.20 kg
+/// at the end; min h 5.7 mm against 3.7 mm with the fixed 5 kg model, velocity RMSE 0.149 against 0.146 m/s.
+#[test]
+fn exp2_in_mujoco_with_the_payload_estimated() {
+    let mut scenario = shipped("exp2");
+    scenario.controller.estimate_payload = true;
+    let out = carried_scenario(&scenario, 0.0);
+    let e = out
+        .summary
+        .payload_estimate
+        .clone()
+        .expect("the summary's payload estimate");
+    println!("{e:?}");
+    let walking = e.time_to_within_10pct_s.expect("within 10 % to the end") - scenario.gait.stand_s;
+    assert!(walking < 3.0, "{walking} s of walking: {e:?}");
+    assert!((e.final_mass_kg - 11.2).abs() < 0.02 * 11.2, "{e:?}");
+}
+
 #[test]
 fn exp2_in_mujoco_with_plans_a_solve_late() {
     carried("exp2", 0.012);

@@ -349,3 +349,58 @@ fn the_payload_handed_to_the_nmpc_is_reconstructed_or_measured() {
         assert!(out.steps.iter().all(|st| st.x_meas[..2] == st.x[..2]));
     }
 }
+
+/// The payload estimator in closed loop (`[controller] estimate_payload`): exp2's layout with a 15 kg payload
+/// the controller believes is 5 kg, and sensor noise on the robots' states. The estimate the NMPC works with
+/// comes within 10 % of the truth in under 3 s of walking and stays; the run is safe and reaches the goal.
+#[test]
+fn the_payload_estimate_converges_in_under_three_seconds_of_walking() {
+    let mut s = shipped("exp2");
+    s.plant.payload_mass = Some(15.0);
+    s.plant.noise.position_m = 0.001;
+    s.plant.noise.angle_rad = 0.002;
+    s.plant.noise.velocity_mps = 0.01;
+    s.plant.noise.rate_radps = 0.02;
+    s.controller.estimate_payload = true;
+    // Safe and at the goal (with the noise the team does not come to rest at the hold as the noise-free
+    // runs of `assert_safe_and_at_goal` do).
+    let out = simulate(&s);
+    let sum = &out.summary;
+    println!("{}", report(sum));
+    assert!(sum.reached_goal && sum.min_h_m.unwrap() >= 0.0, "{}", report(sum));
+    assert_eq!(sum.time_h_negative_s, 0.0);
+    let e = sum
+        .payload_estimate
+        .clone()
+        .expect("the summary's payload estimate");
+    println!("{e:?}");
+    let walking = e.time_to_within_10pct_s.expect("within 10 % to the end") - s.gait.stand_s;
+    assert!(walking < 3.0, "{walking} s of walking: {e:?}");
+    assert!((e.final_mass_kg - 15.0).abs() < 0.02 * 15.0, "{e:?}");
+    assert!(e.final_com_offset_m.abs() < 0.01, "{e:?}");
+    assert_eq!(e.true_mass_kg, 15.0);
+    assert!(out.steps.iter().all(|st| st.payload_estimate.is_some()));
+}
+
+/// exp2 (11.2 kg, the 5 kg model) with the estimate: the velocity tracks its reference better than with the
+/// fixed model, and the run stays safe.
+#[test]
+fn exp2_tracks_better_with_the_payload_estimated() {
+    let fixed = simulate(&shipped("exp2")).summary;
+    let mut s = shipped("exp2");
+    s.controller.estimate_payload = true;
+    let out = assert_safe_and_at_goal(&s);
+    let est = &out.summary;
+    println!(
+        "velocity RMSE {:.4} (fixed {:.4}) m/s; min h {:?} (fixed {:?}) m",
+        est.velocity_rmse_mps, fixed.velocity_rmse_mps, est.min_h_m, fixed.min_h_m
+    );
+    assert!(
+        est.velocity_rmse_mps < fixed.velocity_rmse_mps,
+        "{}\n{}",
+        report(est),
+        report(&fixed)
+    );
+    let e = est.payload_estimate.clone().unwrap();
+    assert!((e.final_mass_kg - 11.2).abs() < 0.02 * 11.2, "{e:?}");
+}
