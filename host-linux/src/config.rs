@@ -348,6 +348,13 @@ impl Config {
         let scenario_path = path.parent().unwrap_or(Path::new(".")).join(&config.scenario);
         let scenario = Scenario::read(&scenario_path)
             .with_context(|| format!("key `scenario` of {}", path.display()))?;
+        if scenario.controller.estimate_payload {
+            bail!(
+                "key `controller.estimate_payload` of the scenario {}: the Go2 runtime keeps the NMPC's payload \
+                 model fixed (the simulator estimates it: `tandem-sim run`); set it false",
+                scenario_path.display()
+            );
+        }
         for (i, r) in config.robot.iter().enumerate() {
             if r.description != scenario.robot {
                 bail!(
@@ -745,6 +752,28 @@ kp_com = [100.0, 100.0, 200.0]
             let loaded = Config::load(&dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e:#}"));
             assert_eq!(loaded.scenario.name, "exp1", "{name}");
         }
+    }
+
+    /// A scenario that asks for the payload estimate is refused by name: the runtime does not estimate it.
+    #[test]
+    fn a_scenario_estimating_the_payload_is_refused() {
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sim.toml");
+        let text = std::fs::read_to_string(&shipped).unwrap();
+        let named = Config::parse(&text).unwrap().scenario;
+        let scenario = std::fs::read_to_string(shipped.parent().unwrap().join(&named)).unwrap();
+        let scenario = scenario.replacen("[controller]", "[controller]\nestimate_payload = true", 1);
+        assert!(
+            scenario.contains("estimate_payload = true"),
+            "the scenario has a [controller] table"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("mission.toml"), scenario).unwrap();
+        let line = format!("scenario = \"{}\"", named.display());
+        assert!(text.contains(&line), "{line}");
+        let config = text.replacen(&line, "scenario = \"mission.toml\"", 1);
+        std::fs::write(dir.path().join("sim.toml"), config).unwrap();
+        let e = format!("{:#}", Config::load(&dir.path().join("sim.toml")).err().unwrap());
+        assert!(e.contains("key `controller.estimate_payload`"), "{e}");
     }
 
     /// Every key a configuration has, the optional ones included. The joint gains are zero and
