@@ -15,7 +15,7 @@ use tandem_sim::firmware::{Board, FirmwareLink};
 use tandem_sim::record::read_log;
 use tandem_sim::run::{write_outputs, ControllerKind};
 use tandem_sim::solve::{closed_loop, result_file, solve_repeated, StartFrom};
-use tandem_sim::sweep::{self, default_noise, SweepConfig};
+use tandem_sim::sweep::{self, default_noise, SweepConfig, SweepPlant};
 
 /// `solve --simd`, `run --simd`: the scenario key `[controller] dense_products` on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -192,6 +192,17 @@ enum Command {
         /// Run without sensor noise.
         #[arg(long)]
         no_noise: bool,
+        /// The plant: `srb` or `mujoco` (feature `mujoco`: each robot a full-order Go2 with its WBC).
+        #[arg(long, default_value = "srb")]
+        plant: String,
+        /// `[controller] estimate_payload` for every run: `off` (the model fixed), `on`, or `both` (every
+        /// case twice, to compare).
+        #[arg(long, default_value = "off")]
+        estimate_payload: String,
+        /// The NMPC's normal-force bound per foot for every run (N), instead of the base scenario's
+        /// `controller.fz_max` (the paper's 150 N): a model that knows a heavy payload needs more.
+        #[arg(long)]
+        fz_max: Option<f64>,
         /// Worker threads (default: one per core).
         #[arg(long)]
         jobs: Option<usize>,
@@ -437,12 +448,37 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             layouts,
             seeds,
             no_noise,
+            plant,
+            estimate_payload,
+            fz_max,
             jobs,
             out: dir,
             quiet,
         } => {
-            let base = Scenario::read(&scenario)?;
+            let mut base = Scenario::read(&scenario)?;
+            if let Some(f) = fz_max {
+                base.controller.fz_max = f;
+                base.validate().context("--fz-max")?;
+            }
+            let plant = match plant.as_str() {
+                "srb" => SweepPlant::Srb,
+                #[cfg(feature = "mujoco")]
+                "mujoco" => SweepPlant::Mujoco,
+                #[cfg(not(feature = "mujoco"))]
+                "mujoco" => anyhow::bail!(
+                    "--plant mujoco needs a build with the `mujoco` feature (see tools/setup-mujoco.sh)"
+                ),
+                other => anyhow::bail!("--plant: unknown plant `{other}` (srb or mujoco)"),
+            };
+            let estimate = match estimate_payload.as_str() {
+                "off" => vec![false],
+                "on" => vec![true],
+                "both" => vec![false, true],
+                other => anyhow::bail!("--estimate-payload: `off`, `on` or `both`, got `{other}`"),
+            };
             let cfg = SweepConfig {
+                plant,
+                estimate,
                 masses: values("--masses", &masses)?,
                 pushes: values("--pushes", &pushes)?,
                 layouts,
@@ -460,17 +496,20 @@ fn run(cli: Cli, out: &mut impl Write) -> Result<()> {
             let rows = cfg.run(&|done, _| bar.set_position(done as u64));
             bar.finish_and_clear();
             let robot = cfg.base.robot.description().total_mass();
-            let summary = sweep::summarize(&cfg.base, robot, &rows);
+            let summary = sweep::summarize(&cfg.base, cfg.plant, robot, &rows);
             let files = sweep::write_outputs(&dir, &summary, &rows)?;
             writeln!(out, "{}", serde_json::to_string_pretty(&summary)?)?;
-            if let Some(m) = summary.heaviest_payload_kg {
-                writeln!(
-                    out,
-                    "heaviest payload carried through {}'s layout: {m} kg ({:.1} % of a {robot:.1} kg robot; \
-                     the paper: 11.2 kg, 74.67 %)",
-                    cfg.base.name,
-                    100.0 * m / robot
-                )?;
+            for setting in &summary.settings {
+                if let Some(m) = setting.heaviest_payload_kg {
+                    writeln!(
+                        out,
+                        "heaviest payload carried through {}'s layout{}: {m} kg ({:.1} % of a {robot:.1} kg \
+                         robot; the paper: 11.2 kg, 74.67 %)",
+                        cfg.base.name,
+                        if setting.estimate { " with the payload estimated" } else { " with the model fixed" },
+                        100.0 * m / robot
+                    )?;
+                }
             }
             writeln!(out, "wrote {} files to {}", files.len(), dir.display())?;
             Ok(())

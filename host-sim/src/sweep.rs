@@ -1,9 +1,12 @@
 //! `tandem-sim sweep`: Monte Carlo robustness of a scenario (exp1 by default) over the true payload mass
-//! (the controller's model fixed), push magnitude and random obstacle layouts. Every run is the closed loop
-//! of [`crate::run`]; a run succeeds when the team reaches the goal and no `h` ever goes negative.
+//! (the controller's model fixed, or estimated online: [`SweepConfig::estimate`]), push magnitude and random
+//! obstacle layouts, on the SRB plant or MuJoCo's ([`SweepPlant`]). Every run is the closed loop of
+//! [`crate::run`] or of the MuJoCo plant; a run succeeds when the team reaches the goal, nobody falls, no
+//! `h` goes negative (under a push: none below −5 cm, none negative for 0.5 s or longer) and, on a full-order
+//! plant, no joint torque is demanded by the WBC beyond its limit before any clamp.
 
 use crate::noise::Rng;
-use crate::run::{run, ControllerKind};
+use crate::run::{run, ControllerKind, RunOutput};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -39,6 +42,29 @@ pub struct Case {
     pub kind: Kind,
     pub value: f64,
     pub seed: u64,
+    /// The payload estimated online (`[controller] estimate_payload`).
+    pub estimate: bool,
+}
+
+/// Which plant a sweep's runs integrate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SweepPlant {
+    Srb,
+    /// MuJoCo with a WBC per robot (feature `mujoco`).
+    #[cfg(feature = "mujoco")]
+    Mujoco,
+}
+
+/// How far a push may take a body into a margin and how long, for its run to count (exp3's criterion).
+pub const PUSH_H_FLOOR_M: f64 = -0.05;
+pub const PUSH_H_LONGEST_S: f64 = 0.5;
+
+/// What the WBC's QP may leave of a violated torque row (N m): its tolerance at its largest datum, the
+/// normal-force bound (as the MuJoCo loop's tests allow).
+#[cfg(feature = "mujoco")]
+fn torque_slack() -> f64 {
+    tandem_core::wbc::dense_qp::QpOptions::default().tol * (1.0 + tandem_core::wbc::TEAM_FZ_MAX)
 }
 
 /// The outcome of one case: a row of `sweep.csv`.
@@ -47,13 +73,21 @@ pub struct Outcome {
     pub kind: Kind,
     pub value: f64,
     pub seed: u64,
+    pub estimate: bool,
     pub success: bool,
     pub reached_goal: bool,
+    /// `h` within the case's criterion (no margin breached; under a push, [`PUSH_H_FLOOR_M`] and
+    /// [`PUSH_H_LONGEST_S`]).
+    pub safe: bool,
     pub final_distance_to_goal_m: f64,
     pub min_h_m: Option<f64>,
     pub longest_h_negative_s: f64,
     pub relaxed_steps: usize,
     pub solve_ms_median: f64,
+    /// On a full-order plant: the largest joint torque the WBC demanded over its limit (1 at the limit).
+    pub torque_demand_ratio: Option<f64>,
+    /// With the payload estimated: the estimate at the end (kg).
+    pub final_mass_estimate_kg: Option<f64>,
     /// Why the case could not run, or stopped early (a robot fell); such a case counts as a failure.
     pub error: Option<String>,
 }
@@ -67,6 +101,9 @@ pub struct SweepConfig {
     pub seeds: u64,
     pub noise: Noise,
     pub jobs: usize,
+    pub plant: SweepPlant,
+    /// The settings of `[controller] estimate_payload` every case runs with (both: a pair of runs).
+    pub estimate: Vec<bool>,
 }
 
 /// Sensor noise of a sweep's runs, so that seeds differ: a millimetre, two milliradians, a centimetre per
@@ -91,11 +128,14 @@ impl SweepConfig {
         for (kind, vs) in values {
             for v in vs {
                 for s in 0..self.seeds {
-                    cases.push(Case {
-                        kind,
-                        value: v,
-                        seed: self.base.seed + s,
-                    });
+                    for &estimate in &self.estimate {
+                        cases.push(Case {
+                            kind,
+                            value: v,
+                            seed: self.base.seed + s,
+                            estimate,
+                        });
+                    }
                 }
             }
         }
@@ -107,12 +147,14 @@ impl SweepConfig {
         let mut s = self.base.clone();
         s.seed = case.seed;
         s.plant.noise = self.noise.clone();
+        s.controller.estimate_payload = case.estimate;
         s.name = format!(
-            "{}-{}-{}-seed{}",
+            "{}-{}-{}-seed{}{}",
             self.base.name,
             case.kind.name(),
             case.value,
-            case.seed
+            case.seed,
+            if case.estimate { "-estimated" } else { "" }
         );
         match case.kind {
             Kind::Mass => s.plant.payload_mass = Some(case.value),
@@ -154,39 +196,83 @@ impl SweepConfig {
     }
 
     fn outcome(&self, case: &Case) -> Outcome {
-        let result = self
-            .scenario(case)
-            .and_then(|s| run(&s, &ControllerKind::InProcess, &mut |_, _| {}));
-        match result {
-            Ok(out) => {
-                let s = out.summary;
-                Outcome {
-                    kind: case.kind,
-                    value: case.value,
-                    seed: case.seed,
-                    success: s.reached_goal && s.min_h_m.is_none_or(|h| h >= 0.0),
-                    reached_goal: s.reached_goal,
-                    final_distance_to_goal_m: s.final_distance_to_goal_m,
-                    min_h_m: s.min_h_m,
-                    longest_h_negative_s: s.longest_h_negative_s,
-                    relaxed_steps: s.relaxed_steps,
-                    solve_ms_median: s.solve_ms.median,
-                    error: s.aborted,
-                }
+        let result = self.scenario(case).and_then(|s| self.simulate(&s));
+        let failed = |error: String| Outcome {
+            kind: case.kind,
+            value: case.value,
+            seed: case.seed,
+            estimate: case.estimate,
+            success: false,
+            reached_goal: false,
+            safe: false,
+            final_distance_to_goal_m: f64::NAN,
+            min_h_m: None,
+            longest_h_negative_s: 0.0,
+            relaxed_steps: 0,
+            solve_ms_median: f64::NAN,
+            torque_demand_ratio: None,
+            final_mass_estimate_kg: None,
+            error: Some(error),
+        };
+        let (out, torque_demand_ratio) = match result {
+            Ok(r) => r,
+            Err(e) => return failed(format!("{e:#}")),
+        };
+        let s = out.summary;
+        let safe = match (case.kind, s.min_h_m) {
+            (_, None) => true,
+            (Kind::Push, Some(h)) => h >= PUSH_H_FLOOR_M && s.longest_h_negative_s < PUSH_H_LONGEST_S,
+            (_, Some(h)) => h >= 0.0,
+        };
+        let torques = torque_demand_ratio.is_none_or(|r| r <= 1.0);
+        Outcome {
+            kind: case.kind,
+            value: case.value,
+            seed: case.seed,
+            estimate: case.estimate,
+            success: s.reached_goal && s.aborted.is_none() && safe && torques,
+            reached_goal: s.reached_goal,
+            safe,
+            final_distance_to_goal_m: s.final_distance_to_goal_m,
+            min_h_m: s.min_h_m,
+            longest_h_negative_s: s.longest_h_negative_s,
+            relaxed_steps: s.relaxed_steps,
+            solve_ms_median: s.solve_ms.median,
+            torque_demand_ratio,
+            final_mass_estimate_kg: s.payload_estimate.map(|e| e.final_mass_kg),
+            error: s.aborted,
+        }
+    }
+
+    /// One case's closed loop on the sweep's plant, and on a full-order plant the largest torque demand
+    /// over its limit (beyond the WBC's QP tolerance counts as over: the ratio is then above 1).
+    fn simulate(&self, s: &Scenario) -> Result<(RunOutput, Option<f64>)> {
+        match self.plant {
+            SweepPlant::Srb => Ok((run(s, &ControllerKind::InProcess, &mut |_, _| {})?, None)),
+            #[cfg(feature = "mujoco")]
+            SweepPlant::Mujoco => {
+                use crate::mujoco::plant::{run_mujoco, LoopOptions};
+                let out = run_mujoco(s, LoopOptions::default(), &mut |_, _| {})?;
+                let desc = s.robot.description();
+                let limits: Vec<f64> = tandem_core::robot::LEGS
+                    .iter()
+                    .flat_map(|l| desc.leg(*l).joints.iter().map(|j| j.torque_limit))
+                    .collect();
+                let ratio = out
+                    .steps
+                    .iter()
+                    .filter_map(|st| st.tau_demand)
+                    .flat_map(|d| d.into_iter().flatten().zip(limits.iter().cycle()))
+                    .map(|(tau, lim)| {
+                        if tau > lim + torque_slack() {
+                            tau / lim
+                        } else {
+                            (tau / lim).min(1.0)
+                        }
+                    })
+                    .fold(0.0, tandem_core::math::max_or_nan);
+                Ok((out, Some(ratio)))
             }
-            Err(e) => Outcome {
-                kind: case.kind,
-                value: case.value,
-                seed: case.seed,
-                success: false,
-                reached_goal: false,
-                final_distance_to_goal_m: f64::NAN,
-                min_h_m: None,
-                longest_h_negative_s: 0.0,
-                relaxed_steps: 0,
-                solve_ms_median: f64::NAN,
-                error: Some(format!("{e:#}")),
-            },
         }
     }
 }
@@ -232,11 +318,20 @@ pub fn random_layout(base: &Scenario, seed: u64) -> Result<Vec<Obstacle>> {
     )
 }
 
-/// The sweep's headline numbers (`sweep.json`).
+/// The sweep's headline numbers (`sweep.json`): a part per setting of the payload estimate.
 #[derive(Debug, Serialize)]
 pub struct SweepSummary {
     pub scenario: String,
+    pub plant: SweepPlant,
     pub runs: usize,
+    pub settings: Vec<SettingSummary>,
+}
+
+/// The sweep's numbers for one setting of the payload estimate.
+#[derive(Debug, Serialize)]
+pub struct SettingSummary {
+    /// Whether these runs estimated the payload (false: the model fixed at the base's `payload_mass`).
+    pub estimate: bool,
     /// Success rate per swept value, per kind.
     pub mass_success: Vec<(f64, f64)>,
     pub push_success: Vec<(f64, f64)>,
@@ -256,14 +351,14 @@ pub struct PerKind {
     pub layout: Option<f64>,
 }
 
-fn rates(rows: &[Outcome], kind: Kind, metric: fn(&Outcome) -> bool) -> Vec<(f64, f64)> {
+fn rates(rows: &[&Outcome], kind: Kind, metric: fn(&Outcome) -> bool) -> Vec<(f64, f64)> {
     let mut values: Vec<f64> = rows.iter().filter(|r| r.kind == kind).map(|r| r.value).collect();
     values.sort_by(f64::total_cmp);
     values.dedup();
     values
         .into_iter()
         .map(|v| {
-            let of: Vec<&Outcome> = rows.iter().filter(|r| r.kind == kind && r.value == v).collect();
+            let of: Vec<&&Outcome> = rows.iter().filter(|r| r.kind == kind && r.value == v).collect();
             (
                 v,
                 of.iter().filter(|r| metric(r)).count() as f64 / of.len() as f64,
@@ -272,34 +367,53 @@ fn rates(rows: &[Outcome], kind: Kind, metric: fn(&Outcome) -> bool) -> Vec<(f64
         .collect()
 }
 
-pub fn summarize(base: &Scenario, robot_mass: f64, rows: &[Outcome]) -> SweepSummary {
-    let mass_success = rates(rows, Kind::Mass, |r| r.success);
-    let heaviest = mass_success
-        .iter()
-        .take_while(|(_, rate)| *rate == 1.0)
-        .last()
-        .map(|(m, _)| *m);
-    let layouts: Vec<&Outcome> = rows.iter().filter(|r| r.kind == Kind::Layout).collect();
-    let min_h = |kind: Kind| {
-        rows.iter()
-            .filter(|r| r.kind == kind)
-            .filter_map(|r| r.min_h_m)
-            .reduce(f64::min)
-    };
+/// The settings of the payload estimate among `rows`, in order (fixed first), each with its rows.
+fn by_setting(rows: &[Outcome]) -> Vec<(bool, Vec<&Outcome>)> {
+    [false, true]
+        .into_iter()
+        .map(|e| (e, rows.iter().filter(|r| r.estimate == e).collect::<Vec<_>>()))
+        .filter(|(_, r)| !r.is_empty())
+        .collect()
+}
+
+pub fn summarize(base: &Scenario, plant: SweepPlant, robot_mass: f64, rows: &[Outcome]) -> SweepSummary {
+    let settings = by_setting(rows)
+        .into_iter()
+        .map(|(estimate, rows)| {
+            let mass_success = rates(&rows, Kind::Mass, |r| r.success);
+            let heaviest = mass_success
+                .iter()
+                .take_while(|(_, rate)| *rate == 1.0)
+                .last()
+                .map(|(m, _)| *m);
+            let layouts: Vec<&&Outcome> = rows.iter().filter(|r| r.kind == Kind::Layout).collect();
+            let min_h = |kind: Kind| {
+                rows.iter()
+                    .filter(|r| r.kind == kind)
+                    .filter_map(|r| r.min_h_m)
+                    .reduce(f64::min)
+            };
+            SettingSummary {
+                estimate,
+                push_success: rates(&rows, Kind::Push, |r| r.success),
+                layout_success_rate: (!layouts.is_empty())
+                    .then(|| layouts.iter().filter(|r| r.success).count() as f64 / layouts.len() as f64),
+                heaviest_payload_kg: heaviest,
+                heaviest_payload_robot_mass_percent: heaviest.map(|m| 100.0 * m / robot_mass),
+                min_h_m: PerKind {
+                    mass: min_h(Kind::Mass),
+                    push: min_h(Kind::Push),
+                    layout: min_h(Kind::Layout),
+                },
+                mass_success,
+            }
+        })
+        .collect();
     SweepSummary {
         scenario: base.name.clone(),
+        plant,
         runs: rows.len(),
-        mass_success,
-        push_success: rates(rows, Kind::Push, |r| r.success),
-        layout_success_rate: (!layouts.is_empty())
-            .then(|| layouts.iter().filter(|r| r.success).count() as f64 / layouts.len() as f64),
-        heaviest_payload_kg: heaviest,
-        heaviest_payload_robot_mass_percent: heaviest.map(|m| 100.0 * m / robot_mass),
-        min_h_m: PerKind {
-            mass: min_h(Kind::Mass),
-            push: min_h(Kind::Push),
-            layout: min_h(Kind::Layout),
-        },
+        settings,
     }
 }
 
@@ -308,22 +422,27 @@ pub fn write_outputs(dir: &Path, summary: &SweepSummary, rows: &[Outcome]) -> Re
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let csv = dir.join("sweep.csv");
     let mut text = String::from(
-        "kind,value,seed,success,reached_goal,final_distance_to_goal_m,min_h_m,longest_h_negative_s,\
-         relaxed_steps,solve_ms_median,error\n",
+        "kind,value,seed,estimate,success,reached_goal,safe,final_distance_to_goal_m,min_h_m,longest_h_negative_s,\
+         relaxed_steps,solve_ms_median,torque_demand_ratio,final_mass_estimate_kg,error\n",
     );
+    let opt = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
     for r in rows {
         text += &format!(
-            "{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.kind.name(),
             r.value,
             r.seed,
+            r.estimate,
             r.success,
             r.reached_goal,
+            r.safe,
             r.final_distance_to_goal_m,
-            r.min_h_m.map_or(String::new(), |h| h.to_string()),
+            opt(r.min_h_m),
             r.longest_h_negative_s,
             r.relaxed_steps,
             r.solve_ms_median,
+            opt(r.torque_demand_ratio),
+            opt(r.final_mass_estimate_kg),
             r.error.as_deref().unwrap_or("").replace([',', '\n'], ";")
         );
     }
@@ -331,22 +450,30 @@ pub fn write_outputs(dir: &Path, summary: &SweepSummary, rows: &[Outcome]) -> Re
     let json = dir.join("sweep.json");
     std::fs::write(&json, serde_json::to_string_pretty(summary)? + "\n")?;
     let mut written = vec![csv, json];
+    let settings = by_setting(rows);
     for (kind, label) in [
-        (Kind::Mass, "true payload mass (kg), model 5 kg"),
+        (Kind::Mass, "true payload mass (kg)"),
         (Kind::Push, "push on robot 2 over 0.2 s (N)"),
     ] {
-        let success = rates(rows, kind, |r| r.success);
-        if success.is_empty() {
+        let mut series = Vec::new();
+        for (estimate, rows) in &settings {
+            let success = rates(rows, kind, |r| r.success);
+            if success.is_empty() {
+                continue;
+            }
+            // With both settings, each curve says which it is.
+            let of = match (settings.len(), estimate) {
+                (1, _) => "",
+                (_, false) => ", fixed model",
+                (_, true) => ", estimated",
+            };
+            series.push((format!("reached goal{of}"), rates(rows, kind, |r| r.reached_goal)));
+            series.push((format!("safe{of}"), rates(rows, kind, |r| r.safe)));
+            series.push((format!("success{of}"), success));
+        }
+        if series.is_empty() {
             continue;
         }
-        let series = vec![
-            ("reached goal".to_string(), rates(rows, kind, |r| r.reached_goal)),
-            (
-                "min h ≥ 0".to_string(),
-                rates(rows, kind, |r| r.min_h_m.is_none_or(|h| h >= 0.0)),
-            ),
-            ("both (success)".to_string(), success),
-        ];
         let title = format!("{}: success rate against {}", summary.scenario, kind.name());
         written.extend(crate::plot::write_rate_plot(
             &dir.join(format!("sweep_{}", kind.name())),

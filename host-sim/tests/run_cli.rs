@@ -234,7 +234,8 @@ fn the_firmware_link_options_are_refused_with_their_reasons() {
     }
 }
 
-/// A small sweep: one row per run in the CSV, the rates and the heaviest payload in sweep.json, the plots.
+/// A small sweep, every case with the model fixed and with the payload estimated: one row per run in the
+/// CSV, the rates and the heaviest payload per setting in sweep.json, the plots.
 #[test]
 fn sweep_writes_rates_and_the_heaviest_payload() {
     let dir = tempfile::tempdir().unwrap();
@@ -247,6 +248,8 @@ fn sweep_writes_rates_and_the_heaviest_payload() {
         "300",
         "--layouts",
         "1",
+        "--estimate-payload",
+        "both",
         "--out",
         o,
         "--quiet",
@@ -254,19 +257,42 @@ fn sweep_writes_rates_and_the_heaviest_payload() {
     .stdout;
     let text = String::from_utf8_lossy(&stdout);
     let csv = std::fs::read_to_string(dir.path().join("sweep.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    assert_eq!(csv.lines().count(), 1 + 8, "{csv}");
     let s = read_json(&dir.path().join("sweep.json"));
-    assert_eq!(s["runs"], 4);
-    // The paper's 11.2 kg goes through exp1's layout with the 5 kg model.
-    assert_eq!(s["mass_success"][1][0].as_f64(), Some(11.2));
-    assert_eq!(s["mass_success"][1][1].as_f64(), Some(1.0), "{s}");
-    assert_eq!(s["heaviest_payload_kg"].as_f64(), Some(11.2), "{s}");
-    assert!(
-        text.contains("heaviest payload carried through exp1's layout: 11.2 kg"),
-        "{text}"
-    );
-    // A 300 N shove into the obstacles breaches a margin: the sweep can report failure.
-    assert_eq!(s["push_success"][0][1].as_f64(), Some(0.0), "{s}");
+    assert_eq!(s["runs"], 8);
+    assert_eq!(s["plant"], "srb");
+    for (i, (estimate, how)) in [
+        (false, "with the model fixed"),
+        (true, "with the payload estimated"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let setting = &s["settings"][i];
+        assert_eq!(setting["estimate"], estimate, "{s}");
+        // The paper's 11.2 kg goes through exp1's layout with the 5 kg model, and with it estimated.
+        assert_eq!(setting["mass_success"][1][0].as_f64(), Some(11.2));
+        assert_eq!(setting["mass_success"][1][1].as_f64(), Some(1.0), "{s}");
+        assert_eq!(setting["heaviest_payload_kg"].as_f64(), Some(11.2), "{s}");
+        assert!(
+            text.contains(&format!(
+                "heaviest payload carried through exp1's layout {how}: 11.2 kg"
+            )),
+            "{text}"
+        );
+        // A 300 N shove into the obstacles breaches a margin by far more than a push may: the sweep can
+        // report failure.
+        assert_eq!(setting["push_success"][0][1].as_f64(), Some(0.0), "{s}");
+    }
+    // kind, value, seed, estimate, …, final_mass_estimate_kg (column 13).
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let final_mass: Vec<f64> = rows
+        .iter()
+        .filter(|r| r[0] == "mass" && r[1] == "11.2" && r[3] == "true")
+        .map(|r| r[13].parse().unwrap())
+        .collect();
+    assert_eq!(final_mass.len(), 1, "{csv}");
+    assert!((final_mass[0] - 11.2).abs() < 0.5, "{csv}");
     for f in [
         "sweep_mass.png",
         "sweep_mass.svg",
