@@ -344,6 +344,8 @@ pub fn run_on(
     let mut rng = Rng::new(scenario.seed);
     let push = |t: f64| pushes_at(&scenario.pushes, t);
     let mut payload = setup.payload_estimator()?;
+    // What the estimate is measured against, in the header (the figure) and the summary.
+    let truth = payload.as_ref().map(|_| payload_truth(setup)).transpose()?;
     if payload.is_some() && !matches!(controller, Controller::InProcess { .. }) {
         bail!(
             "`controller.estimate_payload` needs the NMPC in this process: the firmware's planner keeps the \
@@ -505,7 +507,7 @@ pub fn run_on(
                 force: p.force,
             })
             .collect(),
-        payload_truth: payload.is_some().then_some(payload_truth(setup)?),
+        payload_truth: truth,
     };
     let o = state_offset(PAYLOAD);
     let end = plant.state();
@@ -526,7 +528,7 @@ pub fn run_on(
         summary.reached_goal = false;
         summary.aborted = aborted;
     }
-    summary.payload_estimate = PayloadEstimateSummary::of(&steps, setup.truth()?.payload.mass);
+    summary.payload_estimate = truth.and_then(|t| PayloadEstimateSummary::of(&steps, t.mass_kg));
     summary.link = link.map(|mut l| {
         l.ticks_without_plan = steps.iter().filter(|s| s.status == "no_plan").count() as u64;
         l.longest_without_plan = longest_run(steps.iter().map(|s| s.status == "no_plan"));
