@@ -50,7 +50,7 @@ sys.path.insert(0, HERE)
 import bench_side_by_side as bench  # noqa: E402  (the shifts and the tandem binary)
 import ipopt_reference as ipr  # noqa: E402
 
-TOL = 1e-8
+TOL = bench.TOL
 # The two IPOPT settings solve the same problem: their costs must agree to this, relative.
 COST_AGREEMENT = 1e-8
 STANDSTILL = os.path.join(REPO, "host-sim", "tests", "data", "standstill.json")

@@ -60,13 +60,6 @@ pub enum SweepPlant {
 pub const PUSH_H_FLOOR_M: f64 = -0.05;
 pub const PUSH_H_LONGEST_S: f64 = 0.5;
 
-/// What the WBC's QP may leave of a violated torque row (N m): its tolerance at its largest datum, the
-/// normal-force bound (as the MuJoCo loop's tests allow).
-#[cfg(feature = "mujoco")]
-fn torque_slack() -> f64 {
-    tandem_core::wbc::dense_qp::QpOptions::default().tol * (1.0 + tandem_core::wbc::TEAM_FZ_MAX)
-}
-
 /// The outcome of one case: a row of `sweep.csv`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Outcome {
@@ -253,18 +246,16 @@ impl SweepConfig {
             SweepPlant::Mujoco => {
                 use crate::mujoco::plant::{run_mujoco, LoopOptions};
                 let out = run_mujoco(s, LoopOptions::default(), &mut |_, _| {})?;
+                use tandem_core::wbc::torque_row_slack;
                 let desc = s.robot.description();
-                let limits: Vec<f64> = tandem_core::robot::LEGS
-                    .iter()
-                    .flat_map(|l| desc.leg(*l).joints.iter().map(|j| j.torque_limit))
-                    .collect();
+                let limits: [f64; 12] = core::array::from_fn(|j| desc.joint(j).torque_limit);
                 let ratio = out
                     .steps
                     .iter()
                     .filter_map(|st| st.tau_demand)
                     .flat_map(|d| d.into_iter().flatten().zip(limits.iter().cycle()))
                     .map(|(tau, lim)| {
-                        if tau > lim + torque_slack() {
+                        if tau > lim + torque_row_slack() {
                             tau / lim
                         } else {
                             (tau / lim).min(1.0)

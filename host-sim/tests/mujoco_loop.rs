@@ -8,19 +8,10 @@
 use tandem_core::control::safety::SafetyLimits;
 use tandem_core::math::max_or_nan;
 use tandem_core::robot::{RobotDescription, LEGS};
-use tandem_core::wbc::dense_qp::QpOptions;
-use tandem_core::wbc::TEAM_FZ_MAX;
+use tandem_core::wbc::torque_row_slack;
 use tandem_mission::scenario::Scenario;
 use tandem_sim::mujoco::plant::{run_mujoco, LoopOptions};
 use tandem_sim::run::RunOutput;
-
-/// What the WBC's QP may leave of a violated torque row (N m): it stops as `Solved` at a primal residual
-/// of `tol · (1 + its largest |datum|)`, `tol` being the WBC's (the default, 1e-8) and the largest datum
-/// the normal-force bound [`TEAM_FZ_MAX`] (400 N; the torque rows' bounds are tens of N m, the base rows'
-/// weights about 200 N): 4e-6 N m, 2e-7 of the smallest limit.
-fn qp_slack() -> f64 {
-    QpOptions::default().tol * (1.0 + TEAM_FZ_MAX)
-}
 
 fn shipped(name: &str) -> Scenario {
     Scenario::read(&tandem_testkit::shipped_scenario(name)).unwrap()
@@ -36,7 +27,7 @@ fn simulate(s: &Scenario) -> RunOutput {
 /// feed-forward: what the controller asked of the motor, which its QP bounds (the applied torques are
 /// clipped, within the limits by construction; between WBC steps the drivers' PD acts on fresher states
 /// and the clip there is the driver's). It may pass a limit by what the WBC's QP leaves of a violated row,
-/// [`qp_slack`].
+/// [`torque_row_slack`].
 fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
     let desc = RobotDescription::go2();
     let limits: Vec<f64> = LEGS
@@ -55,7 +46,7 @@ fn assert_up_and_within_limits(out: &RunOutput, min_trunk: f64) {
         for (i, robot) in s.tau_demand.unwrap().iter().enumerate() {
             for (j, tau) in robot.iter().enumerate() {
                 let ratio = tau / limits[j];
-                beyond |= ratio.is_nan() || *tau > limits[j] + qp_slack();
+                beyond |= ratio.is_nan() || *tau > limits[j] + torque_row_slack();
                 if !worst.is_nan() && (ratio.is_nan() || ratio > worst) {
                     (worst, at) = (ratio, (s.t, i + 1, j));
                 }

@@ -193,6 +193,15 @@ pub struct WbcInfo {
 /// limits bound what is really applied.
 pub const TEAM_FZ_MAX: f64 = 400.0;
 
+/// What the WBC's QP may leave of a violated torque row (N m): it stops as `Solved` at a primal residual of
+/// `tol · (1 + its largest |datum|)`, `tol` being the default's (1e-8) and the largest datum the
+/// normal-force bound [`TEAM_FZ_MAX`] (the torque rows' bounds are tens of N m, the base rows' weights about
+/// 200 N): 4e-6 N m, 2e-7 of the smallest limit. A torque demanded beyond its limit by more than this is the
+/// controller's, not the QP's residual.
+pub fn torque_row_slack() -> f64 {
+    QpOptions::default().tol * (1.0 + TEAM_FZ_MAX)
+}
+
 impl Wbc {
     /// Workspace size in bytes.
     pub const BYTES: usize = core::mem::size_of::<Wbc>();
