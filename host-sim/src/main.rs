@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use tandem_core::model::eval::evaluate;
 use tandem_core::nmpc::{IterationLog, Mode, Nmpc, Options};
 use tandem_mission::instance::load_problem;
-use tandem_mission::scenario::{DenseProducts, Scenario};
+use tandem_mission::scenario::{DenseProducts, ForceBound, Scenario};
 use tandem_mission::solution::ResultFile;
 use tandem_sim::evaluate::EvalReport;
 use tandem_sim::firmware::{Board, FirmwareLink};
@@ -199,10 +199,11 @@ enum Command {
         /// case twice, to compare).
         #[arg(long, default_value = "off")]
         estimate_payload: String,
-        /// The NMPC's normal-force bound per foot for every run (N), instead of the base scenario's
-        /// `controller.fz_max` (the paper's 150 N): a model that knows a heavy payload needs more.
+        /// The NMPC's normal-force bound per foot for every run, in N or `motors` (what the robot's motors
+        /// push at its home pose), instead of the base scenario's `controller.fz_max` (the paper's 150 N): a
+        /// model that knows a heavy payload needs more.
         #[arg(long)]
-        fz_max: Option<f64>,
+        fz_max: Option<ForceBound>,
         /// Worker threads (default: one per core).
         #[arg(long)]
         jobs: Option<usize>,

@@ -154,6 +154,78 @@ impl DenseProducts {
     }
 }
 
+/// `[controller] fz_max`: the NMPC's normal-force bound per stance foot, in N (`150.0`, the paper's) or
+/// `"motors"`: what the robot's motors push at its home pose
+/// ([`RobotDescription::home_normal_force_capacity`], 248 N for the Go2). A model that knows a heavy
+/// payload plans the forces it needs; a bound below the motors' then stops it short of what the robot can
+/// do, and one above them plans forces the WBC cannot apply.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ForceBound {
+    Newtons(f64),
+    Motors,
+}
+
+impl ForceBound {
+    /// The bound in N for a robot described by `desc`.
+    pub fn newtons(self, desc: &RobotDescription) -> f64 {
+        match self {
+            ForceBound::Newtons(f) => f,
+            ForceBound::Motors => desc.home_normal_force_capacity(),
+        }
+    }
+}
+
+/// What the key and the command line (`tandem-sim sweep --fz-max`) take.
+impl std::str::FromStr for ForceBound {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "motors" => Ok(ForceBound::Motors),
+            _ => s
+                .parse()
+                .map(ForceBound::Newtons)
+                .map_err(|_| format!("{s:?}: expected a force in N or \"motors\"")),
+        }
+    }
+}
+
+impl Serialize for ForceBound {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            ForceBound::Newtons(f) => s.serialize_f64(*f),
+            ForceBound::Motors => s.serialize_str("motors"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for ForceBound {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = ForceBound;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a force in N or \"motors\"")
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<ForceBound, E> {
+                Ok(ForceBound::Newtons(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<ForceBound, E> {
+                Ok(ForceBound::Newtons(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<ForceBound, E> {
+                Ok(ForceBound::Newtons(v as f64))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<ForceBound, E> {
+                match v {
+                    "motors" => Ok(ForceBound::Motors),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)),
+                }
+            }
+        }
+        d.deserialize_any(Visitor)
+    }
+}
+
 impl Controller {
     /// The NMPC's mode from `mode` and `rti_steps`.
     pub fn nmpc_mode(&self) -> tandem_core::nmpc::Mode {
@@ -186,7 +258,7 @@ pub struct Controller {
     pub dense_products: DenseProducts,
     pub tol: f64,
     pub mu: f64,
-    pub fz_max: f64,
+    pub fz_max: ForceBound,
     /// Largest lead of the reference over the payload's progress (m).
     pub lead_m: f64,
     /// Added to `d_thr` in the NMPC's barrier rows (m): the barrier makes the NMPC's forward-Euler
@@ -213,7 +285,7 @@ impl Default for Controller {
             dense_products: DenseProducts::Auto,
             tol: 1e-8,
             mu: 0.6,
-            fz_max: 150.0,
+            fz_max: ForceBound::Newtons(150.0),
             lead_m: 0.25,
             margin_m: 0.01,
             estimate_payload: false,
@@ -507,11 +579,13 @@ impl Scenario {
             ),
         );
         one("controller.mu", c.mu, R::above(0.0, 1.5, "friction coefficient"));
-        one(
-            "controller.fz_max",
-            c.fz_max,
-            R::above(0.0, 1000.0, "N per foot: a standing Go2 puts about 40 N on each"),
-        );
+        if let ForceBound::Newtons(f) = c.fz_max {
+            one(
+                "controller.fz_max",
+                f,
+                R::above(0.0, 1000.0, "N per foot: a standing Go2 puts about 40 N on each"),
+            );
+        }
         one("controller.lead_m", c.lead_m, R::above(0.0, 5.0, "m"));
         one("controller.margin_m", c.margin_m, R::closed(0.0, 0.5, "m"));
         let [lo, hi] = c.payload_mass_bounds;
@@ -607,9 +681,14 @@ impl Scenario {
         })
     }
 
-    /// What the NMPC believes: the robot from its description, the payload from `[controller]`, the paper's
-    /// weights and class-K gains.
-    pub fn controller_model(&self, robot: SrbParams, ts: f64) -> Result<ModelParams> {
+    /// What the NMPC believes: the robot from its description `desc` (its SRB `robot`), the payload from
+    /// `[controller]`, the paper's weights and class-K gains.
+    pub fn controller_model(
+        &self,
+        desc: &RobotDescription,
+        robot: SrbParams,
+        ts: f64,
+    ) -> Result<ModelParams> {
         let c = &self.controller;
         let team = team(
             robot,
@@ -622,7 +701,7 @@ impl Scenario {
         let mut model = ModelParams::paper(team, self.d_thr + c.margin_m);
         model.friction = FrictionParams {
             mu: c.mu,
-            fz_max: c.fz_max,
+            fz_max: c.fz_max.newtons(desc),
         };
         model.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(model)

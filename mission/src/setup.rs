@@ -39,7 +39,7 @@ impl<'s> Setup<'s> {
         let srb = desc
             .srb()
             .map_err(|e| anyhow::anyhow!("robot description: {e:?}"))?;
-        let model = scenario.controller_model(srb.params, TS)?;
+        let model = scenario.controller_model(&desc, srb.params, TS)?;
         Ok(Setup {
             scenario,
             desc,

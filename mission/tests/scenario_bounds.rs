@@ -234,3 +234,36 @@ fn payload_estimation_keys_are_refused_by_name() {
     off = off.replacen("payload_mass = 5.0", "payload_mass = 40.0", 1);
     Scenario::parse(&off).expect("without estimation the bounds do not bind the model's mass");
 }
+
+/// `controller.fz_max` takes a force in N or `"motors"`, which the NMPC's model resolves to what the
+/// robot's motors push at its home pose; any other word, or a force out of range, is refused by key.
+#[test]
+fn the_normal_force_bound_is_newtons_or_the_motors() {
+    let motors = Scenario::parse(&EVERY_KEY.replacen("fz_max = 150.0", "fz_max = \"motors\"", 1)).unwrap();
+    let setup = tandem_mission::setup::Setup::new(&motors).unwrap();
+    let capacity = setup.desc.home_normal_force_capacity();
+    assert_eq!(setup.model.friction.fz_max, capacity);
+    assert!(capacity > 150.0, "{capacity}");
+    let newtons = Scenario::parse(&EVERY_KEY.replacen("fz_max = 150.0", "fz_max = 200", 1)).unwrap();
+    assert_eq!(
+        tandem_mission::setup::Setup::new(&newtons)
+            .unwrap()
+            .model
+            .friction
+            .fz_max,
+        200.0
+    );
+    for (to, named) in [
+        ("fz_max = \"lots\"", "key `controller.fz_max`"),
+        (
+            "fz_max = -5.0",
+            "key `controller.fz_max`: -5 is outside (0, 1000]",
+        ),
+    ] {
+        let e = format!(
+            "{:#}",
+            Scenario::parse(&EVERY_KEY.replacen("fz_max = 150.0", to, 1)).unwrap_err()
+        );
+        assert!(e.contains(named), "{to}: {e}");
+    }
+}

@@ -41,6 +41,7 @@
 //! A1 legs are derived from the left-front leg by Unitree's own xacro sign rules ([`unitree_urdf_leg`]),
 //! which reproduce their URDFs exactly.
 
+use crate::math::dual::jacobian;
 use crate::math::rotation::rotation;
 use crate::math::scalar::Scalar;
 use crate::math::vec3::{self, M3, V3};
@@ -503,6 +504,28 @@ impl RobotDescription {
         }
     }
 
+    /// The largest normal force (N, along the base's z axis) `leg`'s foot can push at joint angles `q`
+    /// with each of its joints within its torque limit. A ground force `f` at the foot needs the joint
+    /// torques `Jᵀ f` (`J` the foot's Jacobian in the base frame), so a normal force `fz` needs `|J₂ⱼ| fz`
+    /// of joint `j`: the weakest joint, relative to its lever, sets the bound. At the Go2's home pose the
+    /// calf's lever is the shank's horizontal reach, and its 45.43 N m give 248 N.
+    pub fn normal_force_capacity(&self, leg: Leg, q: [f64; 3]) -> f64 {
+        let mut jac = [[0.0; 3]; 3];
+        jacobian::<3, 3, 3, _>(|q| self.foot_position(leg, *q).into(), &q, &mut jac);
+        let joints = &self.leg(leg).joints;
+        (0..3)
+            .map(|j| joints[j].torque_limit / jac[2][j].abs())
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// [`Self::normal_force_capacity`] of the weakest leg at the home pose: what a model's normal-force bound
+    /// per foot may ask of the motors of a robot standing as it walks.
+    pub fn home_normal_force_capacity(&self) -> f64 {
+        LEGS.iter()
+            .map(|&leg| self.normal_force_capacity(leg, self.home.q[leg.index()]))
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// The single rigid body at the home pose: total mass, composite CoM in the base frame, and composite
     /// inertia about it (base-frame axes). Fails only if the description is not physical.
     pub fn srb(&self) -> Result<DerivedSrb, SrbError> {
@@ -538,7 +561,6 @@ pub use unitree_urdf::{unitree_urdf_leg, unitree_urdf_robot, Attached, UrdfLegTe
 #[allow(clippy::approx_constant, clippy::needless_range_loop)]
 mod tests {
     use super::*;
-    use crate::math::dual::jacobian;
     use proptest::prelude::*;
 
     fn all() -> [RobotDescription; 3] {
@@ -953,6 +975,38 @@ mod tests {
 
     /// `foot_position` differentiated by dual numbers against central differences of itself (a test-only
     /// check; the controller never uses finite differences).
+    #[test]
+    fn normal_force_capacity_is_the_weakest_joints_by_virtual_work() {
+        let d = RobotDescription::go2();
+        for leg in LEGS {
+            let q = d.home.q[leg.index()];
+            // Virtual work: a normal force fz at the foot loads joint j with fz ∂z/∂q_j (central differences).
+            let h = 1e-6;
+            let lever = |j: usize| {
+                let (mut qp, mut qm) = (q, q);
+                qp[j] += h;
+                qm[j] -= h;
+                (d.foot_position(leg, qp)[2] - d.foot_position(leg, qm)[2]) / (2.0 * h)
+            };
+            let fz = d.normal_force_capacity(leg, q);
+            let torques: [f64; 3] = core::array::from_fn(|j| (fz * lever(j)).abs());
+            let limits = d.leg(leg).joints.map(|j| j.torque_limit);
+            assert!(
+                (0..3).all(|j| torques[j] <= limits[j] * (1.0 + 1e-6)),
+                "{}",
+                leg.name()
+            );
+            assert!(
+                (0..3).any(|j| close(torques[j], limits[j], 1e-6)),
+                "{}",
+                leg.name()
+            );
+        }
+        // The calf's 45.43 N m over the shank's reach at the home pose.
+        let home = d.home_normal_force_capacity();
+        assert!((200.0..350.0).contains(&home), "{home}");
+    }
+
     #[test]
     fn foot_jacobian_from_dual_numbers() {
         let d = RobotDescription::go2();
