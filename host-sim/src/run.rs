@@ -377,7 +377,7 @@ pub fn run_on(
                 grf,
                 stance,
             });
-            planner.model.team.payload = est.payload_params();
+            est.apply(&mut planner.model);
         }
         let feet = plant.feet();
         if let Some(feet) = feet {

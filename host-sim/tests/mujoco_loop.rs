@@ -9,9 +9,9 @@ use tandem_core::control::safety::SafetyLimits;
 use tandem_core::math::max_or_nan;
 use tandem_core::robot::{RobotDescription, LEGS};
 use tandem_core::wbc::torque_row_slack;
-use tandem_mission::scenario::Scenario;
+use tandem_mission::scenario::{ForceBound, Scenario};
 use tandem_sim::mujoco::plant::{run_mujoco, LoopOptions};
-use tandem_sim::run::RunOutput;
+use tandem_sim::run::{PayloadEstimateSummary, RunOutput};
 
 fn shipped(name: &str) -> Scenario {
     Scenario::read(&tandem_testkit::shipped_scenario(name)).unwrap()
@@ -157,8 +157,8 @@ fn the_team_trots_in_place_without_drifting() {
 /// it stands holding the payload: all feet down in the plan from the halt on, and from its third tick on
 /// every foot carries load in MuJoCo (at least 25.5, 26.0 and 24.4 N measured; the lightest foot reads 0 N
 /// at the halt's tick and 5–57 N at the next).
-fn carried(name: &str, plan_delay: f64) {
-    carried_scenario(&shipped(name), plan_delay);
+fn carried(name: &str, plan_delay: f64) -> RunOutput {
+    carried_scenario(&shipped(name), plan_delay)
 }
 
 /// [`carried`] for a scenario given whole; returns the run.
@@ -201,9 +201,64 @@ fn exp1_in_mujoco() {
     carried("exp1", 0.0);
 }
 
+/// exp2 with the model fixed at 5 kg, and with `[controller] estimate_payload`: each carried as [`carried`]
+/// asserts; the estimate — from MuJoCo's contact forces and its robots' states, legs with mass included —
+/// within 10 % of the true 11.2 kg in under 3 s of walking and within 2 % at the end; and with it the
+/// velocity tracks the reference more closely and the smallest `h` is no smaller than with the fixed model.
+/// Measured (one run each): velocity RMSE 0.141 against 0.146 m/s, min h 6.1 against 3.7 mm. With the 5 kg
+/// model's cost weights kept for the estimate, instead of weights per kilogram carried
+/// ([`PayloadEstimator::apply`]), the RMSE was 0.149, worse than the fixed model's.
+///
+/// [`PayloadEstimator::apply`]: tandem_core::control::payload::PayloadEstimator::apply
 #[test]
-fn exp2_in_mujoco() {
-    carried("exp2", 0.0);
+fn exp2_in_mujoco_fixed_and_with_the_payload_estimated() {
+    let fixed = carried("exp2", 0.0).summary;
+    let mut scenario = shipped("exp2");
+    scenario.controller.estimate_payload = true;
+    let out = carried_scenario(&scenario, 0.0);
+    let e = estimate_within(&out, 11.2);
+    let walking = e.time_to_within_10pct_s.expect("within 10 % to the end") - scenario.gait.stand_s;
+    assert!(walking < 3.0, "{walking} s of walking: {e:?}");
+    let est = &out.summary;
+    println!(
+        "velocity RMSE {:.4} (fixed {:.4}) m/s; min h {:?} (fixed {:?}) m",
+        est.velocity_rmse_mps, fixed.velocity_rmse_mps, est.min_h_m, fixed.min_h_m
+    );
+    assert!(
+        est.velocity_rmse_mps < fixed.velocity_rmse_mps,
+        "{est:?}\n{fixed:?}"
+    );
+    assert!(
+        est.min_h_m.unwrap() >= fixed.min_h_m.unwrap(),
+        "{est:?}\n{fixed:?}"
+    );
+}
+
+/// The summary's payload estimate of `out`, asserted within 2 % of `truth` (kg) at the end.
+fn estimate_within(out: &RunOutput, truth: f64) -> PayloadEstimateSummary {
+    let e = out
+        .summary
+        .payload_estimate
+        .clone()
+        .expect("the summary's payload estimate");
+    println!("{}: {e:?}", out.summary.scenario);
+    assert!((e.final_mass_kg - truth).abs() < 0.02 * truth, "{e:?}");
+    e
+}
+
+/// Twice a robot's mass through exp1's layout: a 30 kg payload (197 % of a 15.2 kg Go2; the paper's heaviest
+/// was 11.2 kg, 74.67 %) under the 5 kg model with the estimate and the NMPC's force bound at what the motors
+/// push (`fz_max = "motors"`, 248 N), carried with every criterion of [`carried`], the estimate within 2 %.
+/// The README's `tandem-sim sweep --plant mujoco --fz-max motors` carries every mass it tried this way, up
+/// to 50 kg; with the paper's 150 N bound the estimate carried up to 17.5 kg.
+#[test]
+fn twice_a_robots_mass_through_exp1_with_the_payload_estimated() {
+    let mut scenario = shipped("exp1");
+    scenario.controller.estimate_payload = true;
+    scenario.controller.fz_max = ForceBound::Motors;
+    scenario.plant.payload_mass = Some(30.0);
+    let out = carried_scenario(&scenario, 0.0);
+    estimate_within(&out, 30.0);
 }
 
 /// exp2 with every plan taking effect 12 ms after its measurement, as through the Go2 runtime (solve
@@ -212,26 +267,6 @@ fn exp2_in_mujoco() {
 /// lowest trunk 0.270 m, against 0.43 rad and 0.270 m without the delay, one run each). With footholds led
 /// by the reference velocity rather than the measured one, the team came back to its line with its feet
 /// 7–10 cm beside its CoMs, stood so at the halt, and tipped over its right feet 4 s into the hold.
-/// exp2 with `[controller] estimate_payload`: carried as [`carried`] asserts, and the estimate — from
-/// MuJoCo's contact forces and its robots' states, legs with mass included — within 10 % of the true 11.2 kg
-/// in under 3 s of walking, within 2 % at the end. Measured (one run each): within 10 % at 1.27 s, 11.20 kg
-/// at the end; min h 5.7 mm against 3.7 mm with the fixed 5 kg model, velocity RMSE 0.149 against 0.146 m/s.
-#[test]
-fn exp2_in_mujoco_with_the_payload_estimated() {
-    let mut scenario = shipped("exp2");
-    scenario.controller.estimate_payload = true;
-    let out = carried_scenario(&scenario, 0.0);
-    let e = out
-        .summary
-        .payload_estimate
-        .clone()
-        .expect("the summary's payload estimate");
-    println!("{e:?}");
-    let walking = e.time_to_within_10pct_s.expect("within 10 % to the end") - scenario.gait.stand_s;
-    assert!(walking < 3.0, "{walking} s of walking: {e:?}");
-    assert!((e.final_mass_kg - 11.2).abs() < 0.02 * 11.2, "{e:?}");
-}
-
 #[test]
 fn exp2_in_mujoco_with_plans_a_solve_late() {
     carried("exp2", 0.012);

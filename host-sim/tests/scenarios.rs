@@ -381,26 +381,3 @@ fn the_payload_estimate_converges_in_under_three_seconds_of_walking() {
     assert_eq!(e.true_mass_kg, 15.0);
     assert!(out.steps.iter().all(|st| st.payload_estimate.is_some()));
 }
-
-/// exp2 (11.2 kg, the 5 kg model) with the estimate: the velocity tracks its reference better than with the
-/// fixed model, and the run stays safe.
-#[test]
-fn exp2_tracks_better_with_the_payload_estimated() {
-    let fixed = simulate(&shipped("exp2")).summary;
-    let mut s = shipped("exp2");
-    s.controller.estimate_payload = true;
-    let out = assert_safe_and_at_goal(&s);
-    let est = &out.summary;
-    println!(
-        "velocity RMSE {:.4} (fixed {:.4}) m/s; min h {:?} (fixed {:?}) m",
-        est.velocity_rmse_mps, fixed.velocity_rmse_mps, est.min_h_m, fixed.min_h_m
-    );
-    assert!(
-        est.velocity_rmse_mps < fixed.velocity_rmse_mps,
-        "{}\n{}",
-        report(est),
-        report(&fixed)
-    );
-    let e = est.payload_estimate.clone().unwrap();
-    assert!((e.final_mass_kg - 11.2).abs() < 0.02 * 11.2, "{e:?}");
-}

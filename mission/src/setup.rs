@@ -110,7 +110,7 @@ impl<'s> Setup<'s> {
         };
         // The scenario's checks refuse what the estimator would (bounds out of order or range, the model's
         // mass outside them), naming the key; this is their last line.
-        PayloadEstimator::new(&self.model.team, filter)
+        PayloadEstimator::new(&self.model, filter)
             .map(Some)
             .map_err(|e| anyhow::anyhow!("key `controller.payload_mass_bounds`: {e:?}"))
     }

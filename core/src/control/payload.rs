@@ -56,6 +56,8 @@
 
 use crate::math::rotation::rotation;
 use crate::math::vec3::{self, M3, V3};
+use crate::model::cost::Weights;
+use crate::model::problem::ModelParams;
 use crate::model::srb::{SrbParams, SrbState};
 use crate::model::team::{state_offset, Stance, TeamParams, LEGS, NX, PAYLOAD, ROBOTS};
 
@@ -159,6 +161,8 @@ pub struct PayloadSample<'a> {
 #[derive(Clone, Copy, Debug)]
 pub struct PayloadEstimator {
     team: TeamParams,
+    /// The cost weights of the model it started from, which [`PayloadEstimator::apply`] scales.
+    weights: Weights,
     filter: PayloadFilter,
     /// Information matrix and vector of `θ = (m, m c)`, forgotten; the prior's.
     a: [[f64; 2]; 2],
@@ -177,8 +181,9 @@ pub struct PayloadEstimator {
 const ROWS: usize = 5;
 
 impl PayloadEstimator {
-    /// Starts at the model's payload (`team.payload`, offset 0).
-    pub fn new(team: &TeamParams, filter: PayloadFilter) -> Result<Self, PayloadError> {
+    /// Starts at the NMPC's model `model`: its payload (`team.payload`, offset 0) and its cost weights.
+    pub fn new(model: &ModelParams, filter: PayloadFilter) -> Result<Self, PayloadError> {
+        let team = &model.team;
         filter.valid()?;
         let m0 = team.payload.mass;
         let [lo, hi] = filter.mass_bounds;
@@ -188,6 +193,7 @@ impl PayloadEstimator {
         let sigma_mc = m0 * filter.prior_com_sigma_m;
         Ok(PayloadEstimator {
             team: *team,
+            weights: model.weights,
             filter,
             a: [[0.0; 2]; 2],
             b: [0.0; 2],
@@ -215,6 +221,31 @@ impl PayloadEstimator {
     /// The model's payload at the published mass: its inertia scaled by the mass, as the filter assumes.
     pub fn payload_params(&self) -> SrbParams {
         scaled(&self.team.payload, self.published.mass_kg)
+    }
+
+    /// Hands the NMPC's `model` the published payload ([`PayloadEstimator::payload_params`]) and the cost
+    /// weights for it; nothing else of `model` changes.
+    ///
+    /// The cost penalizes forces absolutely (FORMULATION.md), so with the weights it started from a model
+    /// that weighs more pays more for the same accelerations and plans sluggishly: in MuJoCo a 17.5 kg
+    /// estimate with the 5 kg model's weights brakes late on its way back to the line, overshoots it by
+    /// 14–19 cm, halts the trot still moving sideways and tips over. Each force's weight is scaled instead
+    /// by the squared ratio of the mass it carries in the starting model to the mass it carries now — a
+    /// robot's GRFs its own mass and half the payload, each interaction wrench the payload — so that a plan's
+    /// accelerations cost what they cost the starting model; at the starting mass the weights are its own
+    /// exactly.
+    pub fn apply(&self, model: &mut ModelParams) {
+        let (m0, m) = (self.team.payload.mass, self.published.mass_kg);
+        let robot = self.team.robot.mass;
+        let share = |payload: f64| robot + 0.5 * payload;
+        let grf = share(m0) / share(m);
+        let lambda = m0 / m;
+        model.team.payload = self.payload_params();
+        model.weights = Weights {
+            r_grf: self.weights.r_grf * grf * grf,
+            r_lambda: self.weights.r_lambda.map(|r| r * lambda * lambda),
+            ..self.weights
+        };
     }
 
     /// Takes one sample; a sample with a non-finite number or a non-positive `dt` is skipped (the
@@ -397,6 +428,10 @@ mod tests {
         }
     }
 
+    fn model(payload_mass: f64) -> ModelParams {
+        ModelParams::paper(team(payload_mass), 0.5)
+    }
+
     /// Deterministic noise in (−1, 1).
     struct Lcg(u64);
     impl Lcg {
@@ -429,7 +464,7 @@ mod tests {
         use crate::math::rotation::euler_rate_matrix;
         let mut truth = team(true_mass);
         truth.payload_mounts = truth.payload_mounts.map(|m| vec3::sub(m, V3::new(c, 0.0, 0.0)));
-        let mut est = PayloadEstimator::new(&team(model_mass), PayloadFilter::DEFAULT).unwrap();
+        let mut est = PayloadEstimator::new(&model(model_mass), PayloadFilter::DEFAULT).unwrap();
         let mut rng = Lcg(7);
         let (r_b, p) = (&truth.robot, PAYLOAD);
         let mut xl = [0.0; 12];
@@ -622,7 +657,7 @@ mod tests {
         }
         let mut filter = PayloadFilter::DEFAULT;
         filter.mass_bounds = [1.0, 12.0];
-        let mut est = PayloadEstimator::new(&team(5.0), filter).unwrap();
+        let mut est = PayloadEstimator::new(&model(5.0), filter).unwrap();
         let x = [0.0; NX];
         let stance = Stance {
             contact: [[true; LEGS]; ROBOTS],
@@ -642,26 +677,67 @@ mod tests {
         assert_eq!(est.estimate().mass_kg, 12.0);
     }
 
+    /// The model handed on carries the published mass, and weights under which each force costs per kilogram
+    /// it carries what it cost the starting model: the starting weights exactly at the starting mass.
+    #[test]
+    fn the_model_takes_the_mass_and_weights_per_kilogram_carried() {
+        let start = model(5.0);
+        let est = PayloadEstimator::new(&start, PayloadFilter::DEFAULT).unwrap();
+        let mut m = start;
+        est.apply(&mut m);
+        assert_eq!(m, start);
+        let heavy = 15.0;
+        let mut est = est;
+        est.published.mass_kg = heavy;
+        let mut m = start;
+        est.apply(&mut m);
+        assert_eq!(m.team.payload.mass, heavy);
+        let robot = start.team.robot.mass;
+        // A robot's GRFs hold the robot and half the payload; a wrench the payload.
+        let grf = (robot + 2.5) / (robot + 0.5 * heavy);
+        assert!(
+            (m.weights.r_grf - 20.0 * grf * grf).abs() < 1e-12,
+            "{:?}",
+            m.weights
+        );
+        let r0 = start.weights.r_lambda;
+        for (r, r0) in m.weights.r_lambda.iter().zip(r0) {
+            assert!(
+                (r - r0 * (5.0 / heavy) * (5.0 / heavy)).abs() < 1e-9 * r0,
+                "{:?}",
+                m.weights
+            );
+        }
+        assert_eq!(
+            (m.weights.q, m.weights.terminal_factor),
+            (start.weights.q, start.weights.terminal_factor)
+        );
+        assert_eq!(
+            (m.friction, m.cbf, m.team.robot),
+            (start.friction, start.cbf, start.team.robot)
+        );
+    }
+
     #[test]
     fn bad_filters_and_samples_are_refused() {
         let mut f = PayloadFilter::DEFAULT;
         f.mass_bounds = [10.0, 2.0];
         assert_eq!(
-            PayloadEstimator::new(&team(5.0), f).err(),
+            PayloadEstimator::new(&model(5.0), f).err(),
             Some(PayloadError::MassBounds)
         );
         f.mass_bounds = [6.0, 20.0];
         assert_eq!(
-            PayloadEstimator::new(&team(5.0), f).err(),
+            PayloadEstimator::new(&model(5.0), f).err(),
             Some(PayloadError::MassBounds)
         );
         let mut f = PayloadFilter::DEFAULT;
         f.forget_s = f64::NAN;
         assert_eq!(
-            PayloadEstimator::new(&team(5.0), f).err(),
+            PayloadEstimator::new(&model(5.0), f).err(),
             Some(PayloadError::Filter)
         );
-        let mut est = PayloadEstimator::new(&team(5.0), PayloadFilter::DEFAULT).unwrap();
+        let mut est = PayloadEstimator::new(&model(5.0), PayloadFilter::DEFAULT).unwrap();
         let mut x = [0.0; NX];
         x[3] = f64::NAN;
         let stance = Stance {
