@@ -246,19 +246,17 @@ fn estimate_within(out: &RunOutput, truth: f64) -> PayloadEstimateSummary {
     e
 }
 
-/// Twice a robot's mass through exp1's layout: a 30 kg payload (197 % of a 15.2 kg Go2; the paper's heaviest
-/// was 11.2 kg, 74.67 %) under the 5 kg model with the estimate and the NMPC's force bound at what the motors
-/// push (`fz_max = "motors"`, 248 N), carried with every criterion of [`carried`], the estimate within 2 %.
-/// The README's `tandem-sim sweep --plant mujoco --fz-max motors` carries every mass it tried this way, up
-/// to 50 kg; with the paper's 150 N bound the estimate carried up to 17.5 kg.
+/// `exp1_heavy`, twice a robot's mass through exp1's layout: a 30 kg payload (197 % of a 15.2 kg Go2; the
+/// paper's heaviest was 11.2 kg, 74.67 %) under the 5 kg model with the estimate and the NMPC's force bound
+/// at what the motors push (`fz_max = "motors"`, 248 N), carried with every criterion of [`carried`], the
+/// estimate within 2 %. The README's heavy-payload sweep carries every mass it tries this way, up to 50 kg;
+/// with the paper's 150 N bound the estimate carried up to 17.5 kg.
 #[test]
 fn twice_a_robots_mass_through_exp1_with_the_payload_estimated() {
-    let mut scenario = shipped("exp1");
-    scenario.controller.estimate_payload = true;
-    scenario.controller.fz_max = ForceBound::Motors;
-    scenario.plant.payload_mass = Some(30.0);
+    let scenario = shipped("exp1_heavy");
+    assert!(scenario.controller.estimate_payload && scenario.controller.fz_max == ForceBound::Motors);
     let out = carried_scenario(&scenario, 0.0);
-    estimate_within(&out, 30.0);
+    estimate_within(&out, scenario.plant.payload_mass.unwrap());
 }
 
 /// exp2 with every plan taking effect 12 ms after its measurement, as through the Go2 runtime (solve

@@ -77,7 +77,7 @@ fn every_shipped_scenario_loads() {
         }
     }
     names.sort();
-    assert_eq!(names, ["exp1", "exp2", "exp3", "exp4a", "exp4b"]);
+    assert_eq!(names, ["exp1", "exp1_heavy", "exp2", "exp3", "exp4a", "exp4b"]);
 }
 
 /// Whether the key at `path` of `text` holds an integer.
