@@ -315,6 +315,9 @@ pub struct SweepSummary {
     pub scenario: String,
     pub plant: SweepPlant,
     pub runs: usize,
+    /// The NMPC's normal-force bound per stance foot in every run (N): the base's `controller.fz_max` or
+    /// `--fz-max`, `"motors"` resolved for the base's robot.
+    pub fz_max_n: f64,
     pub settings: Vec<SettingSummary>,
 }
 
@@ -404,6 +407,7 @@ pub fn summarize(base: &Scenario, plant: SweepPlant, robot_mass: f64, rows: &[Ou
         scenario: base.name.clone(),
         plant,
         runs: rows.len(),
+        fz_max_n: base.controller.fz_max.newtons(&base.robot.description()),
         settings,
     }
 }

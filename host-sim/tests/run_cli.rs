@@ -261,6 +261,7 @@ fn sweep_writes_rates_and_the_heaviest_payload() {
     let s = read_json(&dir.path().join("sweep.json"));
     assert_eq!(s["runs"], 8);
     assert_eq!(s["plant"], "srb");
+    assert_eq!(s["fz_max_n"], 150.0);
     for (i, (estimate, how)) in [
         (false, "with the model fixed"),
         (true, "with the payload estimated"),
