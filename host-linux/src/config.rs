@@ -348,13 +348,6 @@ impl Config {
         let scenario_path = path.parent().unwrap_or(Path::new(".")).join(&config.scenario);
         let scenario = Scenario::read(&scenario_path)
             .with_context(|| format!("key `scenario` of {}", path.display()))?;
-        if scenario.controller.estimate_payload {
-            bail!(
-                "key `controller.estimate_payload` of the scenario {}: the Go2 runtime keeps the NMPC's payload \
-                 model fixed (the simulator estimates it: `tandem-sim run`); set it false",
-                scenario_path.display()
-            );
-        }
         for (i, r) in config.robot.iter().enumerate() {
             if r.description != scenario.robot {
                 bail!(
@@ -666,6 +659,7 @@ pub fn interface_address(name: &str) -> Result<Ipv4Addr> {
 mod tests {
     use super::*;
     use tandem_mission::scenario::{number_paths, value_at};
+    use tandem_mission::setup::Setup;
 
     const GOOD: &str = r#"
 scenario = "exp1.toml"
@@ -754,26 +748,57 @@ kp_com = [100.0, 100.0, 200.0]
         }
     }
 
-    /// A scenario that asks for the payload estimate is refused by name: the runtime does not estimate it.
-    #[test]
-    fn a_scenario_estimating_the_payload_is_refused() {
+    /// The shipped simulator configuration, loaded on a copy of its scenario whose `[controller]` table
+    /// gains `lines`.
+    fn load_with_controller(lines: &str) -> Result<Loaded> {
         let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sim.toml");
         let text = std::fs::read_to_string(&shipped).unwrap();
         let named = Config::parse(&text).unwrap().scenario;
         let scenario = std::fs::read_to_string(shipped.parent().unwrap().join(&named)).unwrap();
-        let scenario = scenario.replacen("[controller]", "[controller]\nestimate_payload = true", 1);
         assert!(
-            scenario.contains("estimate_payload = true"),
+            scenario.contains("\n[controller]\n"),
             "the scenario has a [controller] table"
         );
+        let scenario = scenario.replacen("\n[controller]\n", &format!("\n[controller]\n{lines}\n"), 1);
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("mission.toml"), scenario).unwrap();
         let line = format!("scenario = \"{}\"", named.display());
         assert!(text.contains(&line), "{line}");
         let config = text.replacen(&line, "scenario = \"mission.toml\"", 1);
         std::fs::write(dir.path().join("sim.toml"), config).unwrap();
-        let e = format!("{:#}", Config::load(&dir.path().join("sim.toml")).err().unwrap());
-        assert!(e.contains("key `controller.estimate_payload`"), "{e}");
+        Config::load(&dir.path().join("sim.toml"))
+    }
+
+    /// A scenario that asks for the payload estimate is taken, and the setup the runtime builds from it
+    /// gives the estimator, starting at the model's payload; without the key there is none.
+    #[test]
+    fn a_scenario_estimating_the_payload_is_taken() {
+        let loaded = load_with_controller("estimate_payload = true").unwrap();
+        assert!(loaded.scenario.controller.estimate_payload);
+        let setup = Setup::new(&loaded.scenario).unwrap();
+        let estimator = setup.payload_estimator().unwrap().expect("an estimator");
+        assert_eq!(estimator.payload_params(), setup.model.team.payload);
+        let fixed = load_with_controller("estimate_payload = false").unwrap();
+        assert!(Setup::new(&fixed.scenario)
+            .unwrap()
+            .payload_estimator()
+            .unwrap()
+            .is_none());
+    }
+
+    /// Mass bounds the estimator could not keep are refused when the configuration loads, naming the key.
+    #[test]
+    fn bad_payload_mass_bounds_are_refused_by_key() {
+        for (bounds, key) in [
+            ("[0.0, 1.0]", "key `controller.payload_mass_bounds[0]`"),
+            ("[20.0, 10.0]", "key `controller.payload_mass_bounds[1]`"),
+            // The model's 5 kg outside them: the estimate starts there.
+            ("[6.0, 30.0]", "key `controller.payload_mass`"),
+        ] {
+            let lines = format!("estimate_payload = true\npayload_mass_bounds = {bounds}");
+            let e = format!("{:#}", load_with_controller(&lines).err().unwrap());
+            assert!(e.contains(key), "{bounds}: {e}");
+        }
     }
 
     /// Every key a configuration has, the optional ones included. The joint gains are zero and

@@ -50,6 +50,61 @@ pub struct Estimate {
     ///
     /// [`Planner::correct_stance_foot`]: tandem_core::control::planner::Planner::correct_stance_foot
     pub feet: [Option<V3<f64>>; FEET],
+    /// The feet's commanded forces integrated up to this state, for the NMPC's payload estimator; `None`
+    /// while the loop does not know them (see [`Impulse`]).
+    pub impulse: Option<Impulse>,
+}
+
+/// The forces the WBC commanded to every foot, integrated over time since `since`. The payload estimator
+/// needs each of its sample intervals' mean foot forces, paired with the velocity change over the same
+/// interval ([`tandem_core::control::payload`]); the NMPC reads the estimates at its own rate, so this loop
+/// cannot know those intervals, but the difference of a running integral between any two readings over the
+/// time between them is exactly their interval's mean, whatever the loop did between them: nothing to lock,
+/// no force missed. A stretch of known forces ends where the loop stops knowing them (outside the WBC's
+/// phases, a failed QP, a command replaced by damping or lost, the WBC standing on a foot still in the air
+/// or lifting one still on the ground); the next known force begins a new one.
+///
+/// The forces are the WBC's solution, not the Go2's foot force sensors (uncalibrated counts, a contact
+/// flag at best).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Impulse {
+    /// `∫ f dt` of every foot, world frame (N s): each tick's solution force held from its command until the
+    /// next state.
+    pub feet: [V3<f64>; FEET],
+    /// `∫ dt` over the same steps (s): the robot's own clock, as the estimator integrates the velocities
+    /// whose change the mean force is paired with. Not the loop's clock: that runs on while the robot does
+    /// not (a simulator frozen by its machine, states the robot did not send).
+    pub duration: f64,
+    /// The loop's time when this stretch began (s): two readings belong together only within one stretch.
+    pub since: f64,
+}
+
+impl Impulse {
+    /// `impulse`, or a new stretch from `now` if there is none, with the forces `f` held for `dt` more.
+    fn add(impulse: Option<Impulse>, now: f64, f: &[V3<f64>; FEET], dt: f64) -> Impulse {
+        let mut i = impulse.unwrap_or(Impulse {
+            feet: [V3::zeros(); FEET],
+            duration: 0.0,
+            since: now,
+        });
+        for (acc, f) in i.feet.iter_mut().zip(f) {
+            *acc += f * dt;
+        }
+        i.duration += dt;
+        i
+    }
+
+    /// Every foot's mean force from `earlier` to `self` (N) and the time between them (s); `None` unless
+    /// both lie in one stretch and time passed between them.
+    pub fn mean_since(&self, earlier: &Impulse) -> Option<([V3<f64>; FEET], f64)> {
+        let dt = self.duration - earlier.duration;
+        (self.since == earlier.since && dt > 0.0).then(|| {
+            (
+                core::array::from_fn(|l| (self.feet[l] - earlier.feet[l]) / dt),
+                dt,
+            )
+        })
+    }
 }
 
 /// What the threads share besides the triple buffers: all atomics.
@@ -119,6 +174,9 @@ pub struct RobotLoop {
     pub fuse: Fuse,
 }
 
+/// A tick's joint commands and, when known, the foot forces they apply (world frame, N).
+type WbcCommand = ([JointCommand; NUM_JOINTS], Option<[V3<f64>; FEET]>);
+
 /// The loop's changing state.
 struct Run {
     phase: Phase,
@@ -128,6 +186,14 @@ struct Run {
     stand: Option<StandUp>,
     hold: Option<WbcTargets>,
     commands: [JointCommand; NUM_JOINTS],
+    /// The foot forces of `commands` (world frame, N) when they are known: the WBC's solution when its
+    /// commands went out and its stance is the robot's ([`RobotLoop::whole_body`]); `None` otherwise.
+    grf: Option<[V3<f64>; FEET]>,
+    /// The running integral of `grf` up to the last state ([`Impulse`]).
+    impulse: Option<Impulse>,
+    /// Each foot the WBC stands on has been on the ground since it was put down (its force sensor read
+    /// contact); false for the others.
+    landed: [bool; FEET],
     qp_iterations: usize,
     /// The whole-body state of the last estimate (the WBC's frame).
     body: Option<BodyState>,
@@ -164,6 +230,9 @@ impl RobotLoop {
             stand: None,
             hold: None,
             commands: damping_command(self.limits.damping_kd),
+            grf: None,
+            impulse: None,
+            landed: [false; FEET],
             qp_iterations: 0,
             body: None,
             plan_use: PlanUse::Follow,
@@ -223,7 +292,8 @@ impl RobotLoop {
             // Leg odometry trusts a foot only while the gait has it down and its force sensor agrees: a foot
             // still (or already) in the air would read as the base moving against it.
             let stance = |s: &LowState| {
-                core::array::from_fn(|l| scheduled[l] && f64::from(s.foot_force[l]) > self.contact_force)
+                let ground = on_ground(s, self.contact_force);
+                core::array::from_fn(|l| scheduled[l] && ground[l])
             };
             let mut estimator_fault = None;
             let mut health_fault = None;
@@ -246,6 +316,8 @@ impl RobotLoop {
                 }
                 let step = sample_interval(run.last.map(|(prev, _)| prev.tick), s.tick)
                     .unwrap_or((tick - run.estimated_at).max(1) as f64 * dt);
+                // The force commanded on the last tick acted until this state.
+                run.impulse = run.grf.map(|f| Impulse::add(run.impulse, t, &f, step));
                 let m = measurement(&s, stance(&s));
                 match estimator.update(step, &m) {
                     Ok(_) => {
@@ -260,6 +332,7 @@ impl RobotLoop {
                                     x: *estimator.state(),
                                     position_std: estimator.localization().position_std(),
                                     feet: body.stance_contacts(),
+                                    impulse: run.impulse,
                                 });
                                 run.body = Some(body);
                             }
@@ -316,14 +389,14 @@ impl RobotLoop {
             };
             let (q, dq) = (joints(&state), rates(&state));
             run.qp_iterations = 0;
-            run.commands = match run.phase {
-                Phase::Damping | Phase::Connecting => damping_command(self.limits.damping_kd),
+            let (commands, mut grf) = match run.phase {
+                Phase::Damping | Phase::Connecting => (damping_command(self.limits.damping_kd), None),
                 Phase::StandUp => {
                     let stand = run.stand.unwrap_or_else(|| StandUp::to_home(&self.desc, q, 0.0));
                     if stand.done(t - run.since) {
                         set_phase(&mut run, Phase::Settle, t, &self.sink, i);
                     }
-                    stand.command(t - run.since)
+                    (stand.command(t - run.since), None)
                 }
                 Phase::Settle | Phase::Follow => match self.whole_body(&mut run, t) {
                     Ok(c) => c,
@@ -331,10 +404,11 @@ impl RobotLoop {
                         let before = monitor.fault();
                         monitor.trip(fault);
                         self.report_fault(before, &monitor, &mut run, t);
-                        damping_command(self.limits.damping_kd)
+                        (damping_command(self.limits.damping_kd), None)
                     }
                 },
             };
+            run.commands = commands;
             if nan_torque {
                 run.commands[0].tau_ff = f64::NAN;
             }
@@ -350,13 +424,16 @@ impl RobotLoop {
                 monitor.trip(Fault::Command { joint, defect });
                 self.report_fault(before, &monitor, &mut run, t);
                 cmd = low_cmd(&damping_command(self.limits.damping_kd));
+                grf = None;
             }
             run.commands = sent(&cmd);
             // A failed write is a lost command, as a lost packet would be: counted, and a run of them is a
-            // fault (the robot's own watchdog would otherwise be the only one to notice).
+            // fault (the robot's own watchdog would otherwise be the only one to notice). What the robot
+            // does instead is not known, nor its force.
             match self.link.write(cmd) {
                 Ok(()) => run.write_failures = 0,
                 Err(_) => {
+                    grf = None;
                     run.write_failures += 1;
                     run.write_errors += 1;
                     if run.write_failures >= self.limits.write_errors {
@@ -368,6 +445,7 @@ impl RobotLoop {
                     }
                 }
             }
+            run.grf = grf;
             self.record(tick, t, &wake, &run, taken, &estimator, &q);
         }
         Ok(())
@@ -429,9 +507,11 @@ impl RobotLoop {
         set_phase(run, Phase::Damping, t, &self.sink, self.index);
     }
 
-    /// The WBC's commands while settling (holding the stand) or following the latest plan; the fault
-    /// when there are none to trust.
-    fn whole_body(&mut self, run: &mut Run, t: f64) -> Result<[JointCommand; NUM_JOINTS], Fault> {
+    /// The WBC's commands while settling (holding the stand) or following the latest plan, with their foot
+    /// forces (world frame) when they are the ones applied: the QP solved (a failed one's commands are
+    /// damping, whose force is not known) and the force sensors find on the ground just the feet the WBC
+    /// stands on. The fault when there are no commands to trust.
+    fn whole_body(&mut self, run: &mut Run, t: f64) -> Result<WbcCommand, Fault> {
         let BodyState { q, v, feet, .. } = run.body.ok_or(Fault::Estimator)?;
         if run.phase == Phase::Settle {
             if t - run.since >= self.sequence.settle_s {
@@ -466,7 +546,26 @@ impl RobotLoop {
                 count: run.wbc_failures,
             });
         }
-        Ok(commands)
+        // The solution's forces are the feet's only while the feet the WBC stands on are the feet on the
+        // ground. It switches stance at the schedule's time and the feet land when they land: measured on the
+        // bridge's exp2 trot, the new pair is commanded its full share about 20 ms before it touches down,
+        // while the pair released still carries the robot; counting those ticks put the estimated payload
+        // 8-23 % heavy (three runs). A stance foot counts from its touchdown on: a lightly loaded one may
+        // read below the contact threshold later (standing, its force is then small too); one not yet down
+        // may not (without that latch a standing robot's light foot kept the estimate from the hold).
+        let ground = run
+            .last
+            .map_or([false; FEET], |(s, _)| on_ground(&s, self.contact_force));
+        let mut applied = solved;
+        for l in 0..FEET {
+            run.landed[l] = targets.contact[l] && (run.landed[l] || ground[l]);
+            applied &= if targets.contact[l] {
+                run.landed[l]
+            } else {
+                !ground[l]
+            };
+        }
+        Ok((commands, applied.then_some(info.grf)))
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -524,6 +623,12 @@ fn sample_interval(previous: Option<u32>, now: u32) -> Option<f64> {
     (1..=100).contains(&ms).then(|| f64::from(ms) * 1e-3)
 }
 
+/// Which feet of state `s` are on the ground: their force sensors read above `threshold` (the sensors'
+/// units: a Go2's are uncalibrated counts, good for contact and nothing more).
+fn on_ground(s: &LowState, threshold: f64) -> [bool; FEET] {
+    s.foot_force.map(|f| f64::from(f) > threshold)
+}
+
 /// Whether every reading the controller uses is finite: the joints' angles and rates, the IMU.
 fn readings_finite(s: &LowState) -> bool {
     let imu = &s.imu_state;
@@ -574,7 +679,8 @@ fn rates(s: &LowState) -> [f64; NUM_JOINTS] {
 
 #[cfg(test)]
 mod tests {
-    use super::{reading, readings_finite, sample_interval, start_at};
+    use super::{reading, readings_finite, sample_interval, start_at, Impulse};
+    use tandem_core::math::vec3::V3;
     use tandem_core::robot::RobotDescription;
     use tandem_core::wire::go2::{LowState, Remote};
 
@@ -626,6 +732,32 @@ mod tests {
         assert_eq!(sample_interval(None, 1002), None);
         assert_eq!(sample_interval(Some(1002), 1002), None);
         assert_eq!(sample_interval(Some(1000), 1500), None);
+    }
+
+    /// Two readings of a stretch give the mean force between them, whatever the steps in between; a
+    /// reading of another stretch (the force was unknown in between) or of no time later gives none.
+    #[test]
+    fn an_impulse_gives_the_mean_force_between_two_readings() {
+        let force = |k: f64| core::array::from_fn(|l| V3::new(k, -2.0 * k, 10.0 * k + l as f64));
+        let first = Impulse::add(None, 1.0, &force(1.0), 0.002);
+        let steps = [(force(2.0), 0.002), (force(3.0), 0.004), (force(5.0), 0.001)];
+        let later = steps
+            .iter()
+            .fold(first, |i, (f, dt)| Impulse::add(Some(i), 9.0, f, *dt));
+        let (mean, dt) = later.mean_since(&first).unwrap();
+        assert!((dt - 0.007).abs() < 1e-15, "{dt}");
+        for l in 0..4 {
+            let want = steps.iter().map(|(f, dt)| f[l] * *dt).sum::<V3<f64>>() / 0.007;
+            assert!(
+                (mean[l] - want).norm() < 1e-9,
+                "foot {l}: {} against {want}",
+                mean[l]
+            );
+        }
+        assert_eq!(later.since, first.since);
+        assert_eq!(later.mean_since(&later), None);
+        let restarted = Impulse::add(None, 2.0, &force(2.0), 0.010);
+        assert_eq!(restarted.mean_since(&first), None);
     }
 
     #[test]

@@ -43,6 +43,8 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>, inject: Option<In
         sigmas: config.safety.margin_sigmas,
         hold_std: config.safety.hold_position_std_m,
     };
+    // `[controller] estimate_payload`: the NMPC's model follows the estimate (nmpc_loop).
+    let payload = setup.payload_estimator()?;
     let (desc, model) = (setup.desc, setup.model);
     let x_start = setup.start_pose(&model.team);
     let stop = Stop::default();
@@ -106,6 +108,7 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>, inject: Option<In
             x: start,
             position_std: EstimatorParams::default().localization.initial_std,
             feet: [None; LEGS],
+            impulse: None,
         });
         let (plan_in, plan_out) = triple_buffer::triple_buffer(&None);
         estimates_out.push(est_out);
@@ -166,6 +169,7 @@ pub fn run(loaded: &Loaded, out: &Path, duration: Option<f64>, inject: Option<In
         model,
         margin,
         planner: setup.planner(),
+        payload,
         options: setup.options(),
         safety: setup.safety(),
         obstacles: scenario.obstacles.iter().map(|o| o.xy).collect(),

@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use tandem_core::control::command_check::CommandDefect;
+use tandem_core::control::payload::PayloadEstimate;
 use tandem_core::control::safety::Fault;
 use tandem_core::model::problem::HORIZON;
 use tandem_core::model::team::{BODIES, NX, ROBOTS};
@@ -101,6 +102,8 @@ pub struct NmpcRecord {
     pub status: &'static str,
     /// Smallest `h` (against `d_thr`) over the bodies' estimates and obstacles, per body.
     pub min_h: [f64; BODIES],
+    /// With `[controller] estimate_payload`: the payload estimate the NMPC planned with this tick.
+    pub payload_estimate: Option<PayloadEstimate>,
 }
 
 /// What happened, once.
@@ -302,6 +305,9 @@ pub struct Summary {
     pub team_fault: Option<String>,
     pub release_mode: Vec<i32>,
     pub records_dropped: u64,
+    /// With `[controller] estimate_payload`: the estimate of the NMPC's last tick, what the run ended
+    /// believing the payload to be; none without the estimate (or without a tick).
+    pub payload_estimate: Option<PayloadEstimate>,
 }
 
 /// The writer's end: call [`Writer::run`] on its own thread.
@@ -381,6 +387,7 @@ impl Writer {
                     if h.is_finite() {
                         s.min_h_estimated_m = Some(s.min_h_estimated_m.map_or(h, |m: f64| m.min(h)));
                     }
+                    s.payload_estimate = rec.payload_estimate;
                     last_ns = at(rec.mono_ns);
                     w.message(nmpc, last_ns, &serde_json::to_vec(&rec)?)?;
                 }

@@ -30,6 +30,8 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use tandem_mission::scenario::Scenario;
+use tandem_mission::setup::Setup;
 use tandem_testkit::{file_from_env, root, Proc};
 
 /// One run at a time: each is three real-time processes on two cores.
@@ -58,10 +60,11 @@ stamp_clock = "monotonic"
 "#;
 
 /// A runtime configuration for the bridge's domains, in `dir`: each robot fuses the bridge's LiDAR
-/// odometry, as a deployed team would its localization. `runtime` adds lines to its `[runtime]` section.
-fn config(dir: &Path, scenario: &str, domains: [u16; 2], stale_ms: f64, runtime: &str) -> PathBuf {
-    let scenario = tandem_testkit::shipped_scenario(scenario);
-    let pose = POSE_SOURCE;
+/// odometry, as a deployed team would its localization. `extras` adds lines to its `[runtime]` section and
+/// to its scenario's `[controller]` table.
+fn config(dir: &Path, scenario: &str, domains: [u16; 2], stale_ms: f64, extras: &RuntimeExtras) -> PathBuf {
+    let scenario = runtime_scenario(dir, scenario, extras.controller_toml);
+    let (pose, runtime) = (POSE_SOURCE, extras.runtime_toml);
     let text = format!(
         r#"scenario = "{}"
 [runtime]
@@ -87,6 +90,26 @@ domain = {}
     );
     let path = dir.join("go2.toml");
     std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// The scenario the runtime runs: the shipped `scenario`, or with `controller` lines a copy of it in `dir`
+/// whose `[controller]` table gains them. The bridge's plant stays on the shipped one: what it simulates is
+/// the truth, whatever the controller is told.
+fn runtime_scenario(dir: &Path, scenario: &str, controller: &str) -> PathBuf {
+    let shipped = tandem_testkit::shipped_scenario(scenario);
+    if controller.is_empty() {
+        return shipped;
+    }
+    let text = std::fs::read_to_string(&shipped).unwrap();
+    let table = "\n[controller]\n";
+    assert!(
+        text.contains(table),
+        "{} has no [controller] table",
+        shipped.display()
+    );
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text.replacen(table, &format!("{table}{controller}\n"), 1)).unwrap();
     path
 }
 
@@ -117,11 +140,13 @@ fn start(
     )
 }
 
-/// What a run adds to the runtime: arguments (an injected fault) and lines of its `[runtime]` section.
+/// What a run adds to the runtime: arguments (an injected fault), lines of its `[runtime]` section and
+/// of its scenario's `[controller]` table ([`runtime_scenario`]).
 #[derive(Default)]
 struct RuntimeExtras<'a> {
     args: &'a [&'a str],
     runtime_toml: &'a str,
+    controller_toml: &'a str,
 }
 
 /// [`start`] with `extras` for the runtime.
@@ -147,13 +172,7 @@ fn start_with(
     let bridge = Proc::spawn("tandem-sim bridge", b);
     let mut r = Command::new(env!("CARGO_BIN_EXE_tandem-go2"));
     r.arg("run")
-        .arg(config(
-            dir.path(),
-            scenario,
-            domains,
-            stale_ms,
-            extras.runtime_toml,
-        ))
+        .arg(config(dir.path(), scenario, domains, stale_ms, extras))
         .args(["--duration", &runtime_s.to_string()])
         .args(extras.args)
         .arg("--out")
@@ -446,9 +465,31 @@ fn mission_run(
     bridge_args: &[&str],
     following_s: f64,
 ) -> Option<Mission> {
+    let extras = RuntimeExtras::default();
+    mission_run_with(
+        scenario,
+        domains,
+        durations,
+        stale_ms,
+        bridge_args,
+        following_s,
+        &extras,
+    )
+}
+
+/// [`mission_run`] with `extras` for the runtime.
+fn mission_run_with(
+    scenario: &str,
+    domains: [u16; 2],
+    durations: (f64, f64),
+    stale_ms: f64,
+    bridge_args: &[&str],
+    following_s: f64,
+    extras: &RuntimeExtras,
+) -> Option<Mission> {
     let bin = bridge_bin()?;
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut run = start(&bin, scenario, domains, durations, stale_ms, bridge_args);
+    let mut run = start_with(&bin, scenario, domains, durations, stale_ms, bridge_args, extras);
     let limit = Duration::from_secs_f64(durations.0 + 60.0);
     let (summary, tel) = finish_runtime(&mut run, limit);
     let (bridge, log) = finish_bridge(&mut run, limit);
@@ -646,6 +687,91 @@ fn exp2s_heavy_payload_reached_and_held() {
         distance_at_stop < GOAL_REACHED_M,
         "the payload is {distance_at_stop} m from the goal at the stop"
     );
+}
+
+/// exp2 with the payload estimated online (`[controller] estimate_payload`): the NMPC starts at the 5 kg
+/// model and plans with the mass estimated from the robots' motion and their WBCs' commanded foot forces —
+/// reached and held at the goal as with the fixed model (`healthy_run`'s checks); while walking the
+/// estimate nearer the payload MuJoCo carries than the model, standing at the goal within 10 % of it from
+/// `SETTLED_S` into the hold to the end; the summary's final estimate the last tick's.
+///
+/// Not within 10 % while walking: on the ticks whose forces the robot loops publish, the commanded forces
+/// are 3–4 % below MuJoCo's, most of it the touchdowns' impacts, which no command has; the payload's share
+/// of the feet's force is a quarter of it, so its mass comes out 5–20 % light. Measured (AMD EPYC, one
+/// run, the NMPC's force weights per kilogram carried): 8.9–10.4 kg walking (from 2 s), the hold from
+/// 21.2 s, within 10 % 1.2 s into it, 11.17 kg at the end; MuJoCo's min h 4.7 cm, lowest trunk 0.249 m.
+/// (With the 5 kg model's weights, two runs: 8.8–10.6 kg, the hold from 20.4–20.6 s, 11.33–11.35 kg.)
+#[test]
+fn exp2s_heavy_payload_estimated_online() {
+    /// How long into the hold at the goal the standing estimate must have come within 10 % (s).
+    const SETTLED_S: f64 = 3.0;
+    let extras = RuntimeExtras {
+        controller_toml: "estimate_payload = true",
+        ..RuntimeExtras::default()
+    };
+    let durations = (34.0, 30.0);
+    let Some(Mission {
+        summary,
+        tel,
+        distance_at_stop,
+        ..
+    }) = mission_run_with(
+        "exp2",
+        [109, 110],
+        durations,
+        STALE_MS_UNTESTED,
+        &[],
+        25.0,
+        &extras,
+    )
+    else {
+        return;
+    };
+    assert_eq!(summary["hold_reason"], "goal", "{summary}");
+    eprintln!("MuJoCo's payload is {distance_at_stop:.3} m from the goal at the stop");
+    assert!(
+        distance_at_stop < GOAL_REACHED_M,
+        "the payload is {distance_at_stop} m from the goal at the stop"
+    );
+
+    let scenario = Scenario::read(&tandem_testkit::shipped_scenario("exp2")).unwrap();
+    let truth = Setup::new(&scenario).unwrap().truth().unwrap().payload.mass;
+    let model = scenario.controller.payload_mass;
+    let hold = f(&summary["hold_t"]);
+    // Every tick has its estimate (`f` refuses a missing one).
+    let series: Vec<[f64; 2]> = tel
+        .nmpc
+        .iter()
+        .map(|r| [f(&r["t"]), f(&r["payload_estimate"]["mass_kg"])])
+        .collect();
+    // The walk's range once the estimate has left the model (the rate limit: 5 kg/s).
+    let walking = series.iter().filter(|[t, _]| (2.0..hold).contains(t));
+    let (lo, hi) = walking.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), [_, m]| {
+        (lo.min(*m), hi.max(*m))
+    });
+    let last = &tel.nmpc.last().expect("no NMPC tick")["payload_estimate"];
+    let within = |m: f64| (m - truth).abs() <= 0.1 * truth;
+    let since = series
+        .iter()
+        .rposition(|[t, m]| *t < hold || !within(*m))
+        .and_then(|k| series.get(k + 1))
+        .map(|p| p[0] - hold);
+    eprintln!(
+        "payload estimate (truth {truth} kg, model {model} kg): {lo:.2}-{hi:.2} kg walking from 2 s; within \
+         10 % from {since:?} s into the hold at {hold:.2} s; at the end {last}"
+    );
+    for [t, m] in series.iter().filter(|[t, _]| *t < hold) {
+        assert!(
+            (m - truth).abs() < (model - truth).abs() || *m == model,
+            "at {t} s the estimate {m} kg was farther from {truth} kg than the model"
+        );
+    }
+    assert!(
+        since.is_some_and(|s| s <= SETTLED_S),
+        "standing at the goal the estimate was not within 10 % of {truth} kg from {SETTLED_S} s into the \
+         hold on (from {since:?} s)"
+    );
+    assert_eq!(&summary["payload_estimate"], last, "{summary}");
 }
 
 /// exp1 end to end with the pose source dropped 8 s into the bridge's run (about 5 s into the walk): the
@@ -1033,6 +1159,7 @@ fn runtime_fault(inject: &str, domains: [u16; 2], runtime_toml: &str) -> Option<
     let extras = RuntimeExtras {
         args: &args,
         runtime_toml,
+        ..RuntimeExtras::default()
     };
     let mut run = start_with(&bin, "exp1", domains, (9.0, 7.0), STALE_MS_UNTESTED, &[], &extras);
     let (status, out, err) = run.runtime.finish(Duration::from_secs(60));

@@ -7,7 +7,7 @@
 //! Logs are plotted as they are: non-finite samples break a line instead of failing the plot, and empty or
 //! constant data still gets axes with a non-zero span.
 
-use crate::record::{PayloadEstimateRecord, PushWindow, RunHeader, StepRecord};
+use crate::record::{PushWindow, RunHeader, StepRecord};
 use anyhow::{ensure, Context, Result};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
@@ -18,6 +18,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+use tandem_core::control::payload::PayloadEstimate;
 use tandem_core::model::team::{BODIES, PAYLOAD, ROBOTS};
 
 /// The family the embedded font is registered under; every text style names it.
@@ -443,7 +444,7 @@ impl Figure for PayloadFigure<'_> {
         DB::ErrorType: 'static,
     {
         let run = self.0;
-        let est = |f: &dyn Fn(&PayloadEstimateRecord) -> f64| {
+        let est = |f: &dyn Fn(&PayloadEstimate) -> f64| {
             run.steps
                 .iter()
                 .filter_map(|s| s.payload_estimate.map(|e| (s.t, f(&e))))

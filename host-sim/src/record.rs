@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, BufWriter, Write};
 use std::path::Path;
+use tandem_core::control::payload::PayloadEstimate;
 use tandem_core::model::srb::NX_SRB;
 use tandem_core::model::team::{BODIES, NLAMBDA, ROBOTS};
 
@@ -103,15 +104,7 @@ pub struct StepRecord {
     pub joint_margin: Option<[f64; ROBOTS]>,
     /// With `[controller] estimate_payload`: the payload estimate the NMPC worked with this tick.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub payload_estimate: Option<PayloadEstimateRecord>,
-}
-
-/// One tick's payload estimate ([`tandem_core::control::payload::PayloadEstimate`]).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PayloadEstimateRecord {
-    pub mass_kg: f64,
-    pub com_offset_m: f64,
-    pub mass_sigma_kg: f64,
+    pub payload_estimate: Option<PayloadEstimate>,
 }
 
 /// Writes a log: the header on the first line, then one record per line.

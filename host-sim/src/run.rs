@@ -7,9 +7,7 @@
 use crate::firmware::{Board, Firmware, LinkFault, LinkSummary};
 use crate::noise::Rng;
 use crate::plant::{Grfs, Plant, PlantParams, Pushes, TickReport};
-use crate::record::{
-    write_log, ObstacleInfo, PayloadEstimateRecord, PayloadTruth, PushWindow, RunHeader, StepRecord,
-};
+use crate::record::{write_log, ObstacleInfo, PayloadTruth, PushWindow, RunHeader, StepRecord};
 use crate::solve::stats;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -17,7 +15,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tandem_core::control::follow::{hold_grfs, stage_grfs};
-use tandem_core::control::payload::PayloadSample;
+use tandem_core::control::payload::{PayloadEstimate, PayloadSample};
 use tandem_core::control::planner::Planner;
 use tandem_core::control::reconstruct::payload_state;
 use tandem_core::math::max_or_nan;
@@ -113,7 +111,7 @@ impl PayloadEstimateSummary {
     fn of(steps: &[StepRecord], true_mass_kg: f64) -> Option<Self> {
         let last = steps.last()?.payload_estimate?;
         // Off: farther than 10 % (or not a number).
-        let within = |e: PayloadEstimateRecord| (e.mass_kg - true_mass_kg).abs() <= 0.1 * true_mass_kg;
+        let within = |e: PayloadEstimate| (e.mass_kg - true_mass_kg).abs() <= 0.1 * true_mass_kg;
         let off = |s: &StepRecord| s.payload_estimate.is_some_and(|e| !within(e));
         let time_to_within_10pct_s = match steps.iter().rposition(off) {
             None => Some(steps[0].t),
@@ -466,14 +464,7 @@ pub fn run_on(
             tau_max: full_order.map(|f| f.tau_max),
             tau_demand: full_order.map(|f| f.tau_demand),
             joint_margin: full_order.map(|f| f.joint_margin),
-            payload_estimate: payload.as_ref().map(|e| {
-                let e = e.estimate();
-                PayloadEstimateRecord {
-                    mass_kg: e.mass_kg,
-                    com_offset_m: e.com_offset_m,
-                    mass_sigma_kg: e.mass_sigma_kg,
-                }
-            }),
+            payload_estimate: payload.as_ref().map(|e| e.estimate()),
         });
         on_tick(tick + 1, ticks);
         if let Some(why) = fallen(&plant.state(), setup.stand_height) {

@@ -134,8 +134,8 @@ pub enum PayloadError {
     Filter,
 }
 
-/// What the estimator believes.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// What the estimator believes; the hosts log it as it is.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PayloadEstimate {
     /// Published mass (kg): within the bounds, rate-limited.
     pub mass_kg: f64,
