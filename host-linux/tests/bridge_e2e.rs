@@ -454,31 +454,10 @@ fn healthy_run(
     (estimate_error(tel, &states), distance_at_stop)
 }
 
-/// A run of the bridge and the runtime on a shipped scenario (`start`'s arguments), waited for (the runtime's and the
-/// bridge's summaries printed) and checked by `healthy_run` for `following_s`. `None` (the test skips)
-/// without a bridge.
+/// A run of the bridge and the runtime on a shipped scenario (`start_with`'s arguments), waited for (the
+/// runtime's and the bridge's summaries printed) and checked by `healthy_run` for `following_s`. `None` (the
+/// test skips) without a bridge.
 fn mission_run(
-    scenario: &str,
-    domains: [u16; 2],
-    durations: (f64, f64),
-    stale_ms: f64,
-    bridge_args: &[&str],
-    following_s: f64,
-) -> Option<Mission> {
-    let extras = RuntimeExtras::default();
-    mission_run_with(
-        scenario,
-        domains,
-        durations,
-        stale_ms,
-        bridge_args,
-        following_s,
-        &extras,
-    )
-}
-
-/// [`mission_run`] with `extras` for the runtime.
-fn mission_run_with(
     scenario: &str,
     domains: [u16; 2],
     durations: (f64, f64),
@@ -619,7 +598,15 @@ fn exp1_end_to_end_against_the_mujoco_bridge() {
         bridge,
         error,
         ..
-    }) = mission_run("exp1", [81, 82], (17.0, 14.0), STALE_MS_UNTESTED, &[], 10.0)
+    }) = mission_run(
+        "exp1",
+        [81, 82],
+        (17.0, 14.0),
+        STALE_MS_UNTESTED,
+        &[],
+        10.0,
+        &RuntimeExtras::default(),
+    )
     else {
         return;
     };
@@ -645,24 +632,37 @@ fn exp1_reached_and_held_for_30_s_with_the_pose_source() {
         error,
         distance_at_stop,
         ..
-    }) = mission_run("exp1", [81, 82], HELD_RUN_S, STALE_MS_UNTESTED, &[], 50.0)
+    }) = mission_run(
+        "exp1",
+        [81, 82],
+        HELD_RUN_S,
+        STALE_MS_UNTESTED,
+        &[],
+        50.0,
+        &RuntimeExtras::default(),
+    )
     else {
         return;
     };
 
-    assert_eq!(summary["hold_reason"], "goal", "{summary}");
     let hold = event_time(&tel, "hold").unwrap();
     let end = error.last().unwrap()[0];
     eprintln!("held from {hold:.1} s to {end:.1} s of the NMPC's clock");
     assert!(end - hold >= 30.0, "held for only {} s", end - hold);
+    held_at_the_goal(&summary, distance_at_stop);
+
+    pose_source_kept(&summary, (0.8 * 15.0 * HELD_RUN_S.1) as u64);
+    estimate_within("exp1_held_with_pose", &error, &[(hold, "hold")], 0.05);
+}
+
+/// The run held because it reached the goal, and MuJoCo's payload stopped within [`GOAL_REACHED_M`] of it.
+fn held_at_the_goal(summary: &Value, distance_at_stop: f64) {
+    assert_eq!(summary["hold_reason"], "goal", "{summary}");
     eprintln!("MuJoCo's payload is {distance_at_stop:.3} m from the goal at the stop");
     assert!(
         distance_at_stop < GOAL_REACHED_M,
         "the payload is {distance_at_stop} m from the goal at the stop"
     );
-
-    pose_source_kept(&summary, (0.8 * 15.0 * HELD_RUN_S.1) as u64);
-    estimate_within("exp1_held_with_pose", &error, &[(hold, "hold")], 0.05);
 }
 
 /// exp2 end to end, the paper's heaviest payload: 11.2 kg in MuJoCo where the controller models 5 kg, each
@@ -677,16 +677,19 @@ fn exp2s_heavy_payload_reached_and_held() {
         summary,
         distance_at_stop,
         ..
-    }) = mission_run("exp2", [93, 94], (34.0, 30.0), STALE_MS_UNTESTED, &[], 25.0)
+    }) = mission_run(
+        "exp2",
+        [93, 94],
+        (34.0, 30.0),
+        STALE_MS_UNTESTED,
+        &[],
+        25.0,
+        &RuntimeExtras::default(),
+    )
     else {
         return;
     };
-    assert_eq!(summary["hold_reason"], "goal", "{summary}");
-    eprintln!("MuJoCo's payload is {distance_at_stop:.3} m from the goal at the stop");
-    assert!(
-        distance_at_stop < GOAL_REACHED_M,
-        "the payload is {distance_at_stop} m from the goal at the stop"
-    );
+    held_at_the_goal(&summary, distance_at_stop);
 }
 
 /// exp2 with the payload estimated online (`[controller] estimate_payload`): the NMPC starts at the 5 kg
@@ -715,7 +718,7 @@ fn exp2s_heavy_payload_estimated_online() {
         tel,
         distance_at_stop,
         ..
-    }) = mission_run_with(
+    }) = mission_run(
         "exp2",
         [109, 110],
         durations,
@@ -727,12 +730,7 @@ fn exp2s_heavy_payload_estimated_online() {
     else {
         return;
     };
-    assert_eq!(summary["hold_reason"], "goal", "{summary}");
-    eprintln!("MuJoCo's payload is {distance_at_stop:.3} m from the goal at the stop");
-    assert!(
-        distance_at_stop < GOAL_REACHED_M,
-        "the payload is {distance_at_stop} m from the goal at the stop"
-    );
+    held_at_the_goal(&summary, distance_at_stop);
 
     let scenario = Scenario::read(&tandem_testkit::shipped_scenario("exp2")).unwrap();
     let truth = Setup::new(&scenario).unwrap().truth().unwrap().payload.mass;
@@ -792,6 +790,7 @@ fn a_pose_source_dropped_mid_run_ends_in_a_hold_never_in_a_breach() {
         STALE_MS_UNTESTED,
         &["--pose-fault", "drop_at:8", "--fault-robot", "1"],
         50.0,
+        &RuntimeExtras::default(),
     )
     else {
         return;
