@@ -175,6 +175,9 @@ impl ForceBound {
     }
 }
 
+/// What [`ForceBound`] takes, for its errors.
+const FORCE_BOUND: &str = "a force in N or \"motors\"";
+
 /// What the key and the command line (`tandem-sim sweep --fz-max`) take.
 impl std::str::FromStr for ForceBound {
     type Err = String;
@@ -184,7 +187,7 @@ impl std::str::FromStr for ForceBound {
             _ => s
                 .parse()
                 .map(ForceBound::Newtons)
-                .map_err(|_| format!("{s:?}: expected a force in N or \"motors\"")),
+                .map_err(|_| format!("{s:?}: expected {FORCE_BOUND}")),
         }
     }
 }
@@ -204,7 +207,7 @@ impl<'de> Deserialize<'de> for ForceBound {
         impl serde::de::Visitor<'_> for Visitor {
             type Value = ForceBound;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("a force in N or \"motors\"")
+                f.write_str(FORCE_BOUND)
             }
             fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<ForceBound, E> {
                 Ok(ForceBound::Newtons(v))

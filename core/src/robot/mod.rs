@@ -973,8 +973,8 @@ mod tests {
         assert_eq!(left.with_attached(&massless, V3::repeat(1.0)), left);
     }
 
-    /// `foot_position` differentiated by dual numbers against central differences of itself (a test-only
-    /// check; the controller never uses finite differences).
+    /// Each leg's capacity loads its weakest joint, relative to its lever, to its limit and no joint past
+    /// it, the torques from virtual work (central differences of the foot's height).
     #[test]
     fn normal_force_capacity_is_the_weakest_joints_by_virtual_work() {
         let d = RobotDescription::go2();
@@ -1007,6 +1007,8 @@ mod tests {
         assert!((200.0..350.0).contains(&home), "{home}");
     }
 
+    /// `foot_position` differentiated by dual numbers against central differences of itself (a test-only
+    /// check; the controller never uses finite differences).
     #[test]
     fn foot_jacobian_from_dual_numbers() {
         let d = RobotDescription::go2();
