@@ -589,6 +589,7 @@ impl RobotLoop {
             phase: run.phase,
             state_age_ticks: run.last.map_or(tick, |(_, at)| tick - at),
             states: taken,
+            robot_tick: run.last.map(|(s, _)| s.tick),
             estimate: *estimator.state(),
             position_std_m: estimator.localization().position_std(),
             heading_offset_rad: estimator.localization().heading_offset(),

@@ -53,6 +53,9 @@ pub struct WbcRecord {
     pub state_age_ticks: u64,
     /// States taken this tick.
     pub states: usize,
+    /// The robot's own clock (`tick`, ms) in the newest state taken; none before the first. What the
+    /// health monitor's frozen-clock check watches.
+    pub robot_tick: Option<u32>,
     /// The SRB estimate (p, θ, ṗ, ω).
     pub estimate: [f64; 12],
     /// The standard deviation of its horizontal position (m) and the heading offset the pose source

@@ -854,6 +854,38 @@ fn a_pose_source_dropped_mid_run_ends_in_a_hold_never_in_a_breach() {
 /// The robot loop's period (s): the runtime's default 500 Hz.
 const PERIOD_S: f64 = 0.002;
 
+/// Robot `i`'s first loop tick that could see the fault injected at `inject_ns`: its first tick after the
+/// injection; for a frozen clock (`frozen_tick`) its first tick that took a state whose clock had not moved.
+/// That state reaches the loop a delivery later than the injection: measured here, the loop took it 2–6 ms
+/// after its first tick past the injection (states came late, or two in one tick), and the monitor tripped
+/// 6–10 ms after that; from the injection that made 10–14 ms, and 16 ms in one CI run, past the 10 ms wait
+/// and the two periods this test allows.
+fn first_sight<'a>(tel: &'a Telemetry, i: usize, inject_ns: f64, kind: &str) -> &'a Value {
+    let after = |r: &&Value| f(&r["mono_ns"]) >= inject_ns;
+    let first = if kind == "frozen_tick" {
+        // Each state-taking tick with the clock of the state before it.
+        let mut previous = None;
+        tel.wbc[i]
+            .iter()
+            .filter(|r| r["states"].as_u64().unwrap_or(0) > 0)
+            .find(|r| {
+                let tick = r["robot_tick"].as_u64();
+                std::mem::replace(&mut previous, tick) == tick && after(r)
+            })
+    } else {
+        tel.wbc[i].iter().find(after)
+    };
+    let first = first.unwrap_or_else(|| panic!("{kind}: robot {} has no tick after the injection", i + 1));
+    if let Some(injection) = tel.wbc[i].iter().find(after) {
+        eprintln!(
+            "{kind}: robot {} first sees it {:.1} ms after its first tick past the injection",
+            i + 1,
+            (f(&first["t"]) - f(&injection["t"])) * 1e3
+        );
+    }
+    first
+}
+
 /// A fault injected by the bridge (`--fault FAULT@3`) into robot `robot`'s states at simulated time 3 s:
 /// the team walks then, and the first obstacle is still ahead (passing it at 4–5 s, where a runtime late
 /// on its plans can fall on this machine, is the exp1 run's test, not this one's).
@@ -862,7 +894,7 @@ const PERIOD_S: f64 = 0.002;
 /// asserted, each from the injection (the bridge's `mono_ns` before it wrote the state):
 /// - in the runtime's clock, the fault within `detect_s` (the monitor's own wait: 0 for what one state
 ///   shows, the frozen clock's 10 ms, the lost counts' window) plus two periods — the state's arrival and
-///   the tick that reads it — of the robot's first tick after the injection, and both robots damping
+///   the tick that reads it — of the robot's first tick that could see it ([`first_sight`]), and both robots damping
 ///   within 20 ms of the fault, each in its loop's clock;
 /// - on the wire (the bridge's command log), both robots' damping within `detect_s` + 20 ms, unless a
 ///   stall was reported in the window.
@@ -902,10 +934,7 @@ fn injected(fault: &str, robot: usize, domains: [u16; 2], kind: &str, detect_s: 
     stalls.extend(log.iter().filter(|e| {
         e["event"] == "stall" && (inject_ns..=first[0].max(first[1]) + 0.2e9).contains(&f(&e["mono_ns"]))
     }));
-    let anchor = tel.wbc[i]
-        .iter()
-        .find(|r| f(&r["mono_ns"]) >= inject_ns)
-        .unwrap_or_else(|| panic!("{kind}: robot {robot} has no tick after the injection"));
+    let anchor = first_sight(&tel, i, inject_ns, kind);
     let detected = f(&tripped["t"]) - f(&anchor["t"]);
     eprintln!(
         "{kind}: detected {:.1} ms after the injection (robot {robot}'s clock; the monitor waits {:.1} ms)",
