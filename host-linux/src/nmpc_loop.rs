@@ -158,7 +158,8 @@ impl NmpcLoop {
                 self.planner.hold(tick, &x);
             }
             let mut problem = self.planner.problem(tick, &x);
-            interval = Some(IntervalStart {
+            // Kept only for an estimator to sample.
+            interval = self.payload.is_some().then(|| IntervalStart {
                 x,
                 impulse,
                 stance: problem.stages[0],
